@@ -1,0 +1,49 @@
+"""The ``s2r`` command line. Each subcommand lives in ``s2r/commands/<name>.py`` and exposes
+``register(subparsers)``; only the modules listed in ``COMMANDS`` appear."""
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+import textwrap
+
+from s2r import __version__
+from s2r.errors import S2RError
+
+COMMANDS = [
+    "s2r.commands.doctor",
+]
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="s2r",
+        description="Sim-to-real policy learning on CPU: ManiSkill tasks, TorchRL training, "
+        "TorchScript export and evaluation on recorded MCAP logs.",
+    )
+    parser.add_argument("--version", action="version", version=f"s2r {__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    for mod in COMMANDS:
+        importlib.import_module(mod).register(sub)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if not getattr(args, "func", None):
+        parser.print_help()
+        return 0
+    try:
+        rc = args.func(args)
+    except S2RError as e:
+        print(textwrap.fill(f"s2r {args.command}: error: {e}", width=100), file=sys.stderr)
+        return e.exit_code
+    except KeyboardInterrupt:
+        print("interrupted", file=sys.stderr)
+        return 130
+    return int(rc or 0)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
