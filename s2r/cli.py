@@ -1,18 +1,24 @@
 """The ``s2r`` command line. Each subcommand lives in ``s2r/commands/<name>.py`` and exposes
-``register(subparsers)``; only the modules listed in ``COMMANDS`` appear."""
+``register(subparsers)`` (and an optional ``ORDER`` int for the help listing); adding a
+command is adding that one file."""
 from __future__ import annotations
 
 import argparse
 import importlib
+import pkgutil
 import sys
 import textwrap
 
 from s2r import __version__
 from s2r.errors import S2RError
 
-COMMANDS = [
-    "s2r.commands.doctor",
-]
+
+
+def command_modules() -> list:
+    import s2r.commands as pkg
+
+    mods = [importlib.import_module(f"s2r.commands.{m.name}") for m in pkgutil.iter_modules(pkg.__path__)]
+    return sorted(mods, key=lambda m: (getattr(m, "ORDER", 50), m.__name__))
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -23,8 +29,8 @@ def build_parser() -> argparse.ArgumentParser:
     )
     parser.add_argument("--version", action="version", version=f"s2r {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
-    for mod in COMMANDS:
-        importlib.import_module(mod).register(sub)
+    for mod in command_modules():
+        mod.register(sub)
     return parser
 
 

@@ -1,5 +1,7 @@
 from __future__ import annotations
 
+ORDER = 90
+
 import argparse
 
 
