@@ -1,0 +1,714 @@
+"""Episode logs in MCAP: the s2r writer (Foxglove protobuf + ROS 2 JointState + JSON) and a
+ROS 2 writer (sensor_msgs only, as rosbag2 would write a real robot's log).
+
+Topic layout (s2r convention, docs/export.md): ``/cam/<name>/image`` foxglove.CompressedImage
+(jpeg/png) or foxglove.RawImage (rgb8), ``/cam/<name>/depth`` foxglove.RawImage 16UC1 in mm,
+``/cam/<name>/calibration`` foxglove.CameraCalibration, ``/tf`` foxglove.FrameTransforms
+(world->base, base->tcp, base-><cam>_optical), ``/robot/joint_states`` sensor_msgs/msg/JointState,
+``/policy/action`` JSON, ``/episode/instruction`` JSON, metadata record ``episode``.
+``log_time`` is the receive time (what a policy could have seen), ``publish_time`` the capture time.
+"""
+from __future__ import annotations
+
+import json
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Mapping, Sequence
+
+import cv2
+import numpy as np
+
+from s2r.errors import S2RError
+from s2r.export import ros2_msgs
+
+IMAGE_FORMATS = ("jpeg", "png", "raw")
+
+ACTION_SCHEMA = {
+    "type": "object",
+    "title": "s2r.PolicyAction",
+    "properties": {
+        "action": {"type": "array", "items": {"type": "number"}},
+        "control_mode": {"type": "string"},
+        "units": {"type": "array", "items": {"type": "string"}},
+        "chunk_index": {"type": ["integer", "null"]},
+        "step": {"type": "integer"},
+    },
+}
+INSTRUCTION_SCHEMA = {
+    "type": "object",
+    "title": "s2r.Instruction",
+    "properties": {"text": {"type": "string"}, "index": {"type": "integer"}},
+}
+
+
+@dataclass
+class CameraSpec:
+    """A camera as recorded: resolution, OpenCV intrinsics and its pose in the robot base frame."""
+
+    name: str
+    width: int
+    height: int
+    K: np.ndarray                      # [3, 3]
+    T_base_cam: np.ndarray             # [4, 4] camera optical frame in base frame
+
+
+@dataclass
+class EpisodeInfo:
+    robot: str
+    task: str
+    control_mode: str
+    action_units: list[str]
+    fps: float
+    joint_names: list[str]
+    cameras: list[CameraSpec]
+    seed: int = 0
+    policy: str = "expert"
+    T_world_base: np.ndarray = field(default_factory=lambda: np.eye(4))
+    extra: dict[str, str] = field(default_factory=dict)
+
+
+def _timestamp(msg_ts: Any, t_ns: int) -> None:
+    msg_ts.FromNanoseconds(int(t_ns))
+
+
+def rot_to_quat_xyzw(R: np.ndarray) -> np.ndarray:
+    from scipy.spatial.transform import Rotation
+
+    return Rotation.from_matrix(np.asarray(R, dtype=np.float64)).as_quat()
+
+
+def quat_xyzw_to_rot(q: Sequence[float]) -> np.ndarray:
+    from scipy.spatial.transform import Rotation
+
+    return Rotation.from_quat(np.asarray(q, dtype=np.float64)).as_matrix()
+
+
+def encode_image(rgb: np.ndarray, fmt: str, jpeg_quality: int = 90) -> bytes:
+    """RGB uint8 [H, W, 3] -> jpeg/png bytes with OpenCV (which works in BGR)."""
+    bgr = cv2.cvtColor(np.ascontiguousarray(rgb), cv2.COLOR_RGB2BGR)
+    params = [cv2.IMWRITE_JPEG_QUALITY, int(jpeg_quality)] if fmt == "jpeg" else []
+    ok, buf = cv2.imencode(".jpg" if fmt == "jpeg" else ".png", bgr, params)
+    if not ok:
+        raise RuntimeError(f"OpenCV could not encode a {rgb.shape} image as {fmt}")
+    return buf.tobytes()
+
+
+class EpisodeWriter:
+    """Writes one episode to an MCAP file in the s2r layout; the file appears atomically on
+    :meth:`close` (a crash leaves no half-written episode behind)."""
+
+    def __init__(self, path: str | os.PathLike, info: EpisodeInfo, image_format: str = "jpeg",
+                 jpeg_quality: int = 90) -> None:
+        from mcap.writer import CompressionType, Writer
+        from mcap_ros2._dynamic import serialize_dynamic  # the encoder mcap_ros2.Writer uses
+
+        if image_format not in IMAGE_FORMATS:
+            raise S2RError(f"Unknown image format {image_format!r}. Accepted: {', '.join(IMAGE_FORMATS)}.")
+        self.path = Path(path)
+        self.info = info
+        self.image_format = image_format
+        self.jpeg_quality = jpeg_quality
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self._tmp = self.path.with_name(f".{self.path.name}.partial")
+        self._f = open(self._tmp, "wb")
+        self._w = Writer(self._f, compression=CompressionType.ZSTD)
+        self._w.start(profile="", library="s2r")
+        self._proto_channels: dict[str, int] = {}
+        self._json_channels: dict[str, int] = {}
+        js = ros2_msgs.schema_name("sensor_msgs/JointState")
+        text = ros2_msgs.msgdef("sensor_msgs/JointState")
+        self._js_encode = serialize_dynamic(js, text)[js]
+        sid = self._w.register_schema(js, "ros2msg", text.encode())
+        self._js_channel = self._w.register_channel("/robot/joint_states", "cdr", sid)
+        self._steps = 0
+        self._closed = False
+
+    # -- channels ---------------------------------------------------------------------------
+    def _proto(self, topic: str, msg: Any, t_ns: int) -> None:
+        from mcap_protobuf.schema import register_schema
+
+        if topic not in self._proto_channels:
+            sid = register_schema(self._w, type(msg))
+            self._proto_channels[topic] = self._w.register_channel(topic, "protobuf", sid)
+        self._w.add_message(self._proto_channels[topic], log_time=int(t_ns),
+                            data=msg.SerializeToString(), publish_time=int(t_ns))
+
+    def _json(self, topic: str, schema: dict, obj: dict, t_ns: int) -> None:
+        if topic not in self._json_channels:
+            sid = self._w.register_schema(schema["title"], "jsonschema", json.dumps(schema).encode())
+            self._json_channels[topic] = self._w.register_channel(topic, "json", sid)
+        self._w.add_message(self._json_channels[topic], log_time=int(t_ns),
+                            data=json.dumps(obj).encode(), publish_time=int(t_ns))
+
+    # -- messages ---------------------------------------------------------------------------
+    def write_instruction(self, t_ns: int, text: str, index: int = 0) -> None:
+        self._json("/episode/instruction", INSTRUCTION_SCHEMA, {"text": text, "index": int(index)}, t_ns)
+
+    def _write_image(self, t_ns: int, cam: CameraSpec, rgb: np.ndarray) -> None:
+        from foxglove_schemas_protobuf.CompressedImage_pb2 import CompressedImage
+        from foxglove_schemas_protobuf.RawImage_pb2 import RawImage
+
+        frame = f"{cam.name}_optical"
+        if self.image_format == "raw":
+            msg = RawImage(frame_id=frame, width=rgb.shape[1], height=rgb.shape[0], encoding="rgb8",
+                           step=rgb.shape[1] * 3, data=np.ascontiguousarray(rgb).tobytes())
+        else:
+            msg = CompressedImage(frame_id=frame, format=self.image_format,
+                                  data=encode_image(rgb, self.image_format, self.jpeg_quality))
+        _timestamp(msg.timestamp, t_ns)
+        self._proto(f"/cam/{cam.name}/image", msg, t_ns)
+
+    def _write_depth(self, t_ns: int, cam: CameraSpec, depth_m: np.ndarray) -> None:
+        from foxglove_schemas_protobuf.RawImage_pb2 import RawImage
+
+        mm = np.clip(np.round(np.asarray(depth_m, dtype=np.float64).reshape(depth_m.shape[0], -1) * 1000.0),
+                     0, 65535).astype("<u2")
+        msg = RawImage(frame_id=f"{cam.name}_optical", width=mm.shape[1], height=mm.shape[0],
+                       encoding="16UC1", step=mm.shape[1] * 2, data=mm.tobytes())
+        _timestamp(msg.timestamp, t_ns)
+        self._proto(f"/cam/{cam.name}/depth", msg, t_ns)
+
+    def _write_calibration(self, t_ns: int, cam: CameraSpec) -> None:
+        from foxglove_schemas_protobuf.CameraCalibration_pb2 import CameraCalibration
+
+        K = np.asarray(cam.K, dtype=np.float64)
+        P = np.concatenate([K, np.zeros((3, 1))], axis=1)
+        msg = CameraCalibration(frame_id=f"{cam.name}_optical", width=cam.width, height=cam.height,
+                                distortion_model="plumb_bob", D=[0.0] * 5, K=K.ravel().tolist(),
+                                R=np.eye(3).ravel().tolist(), P=P.ravel().tolist())
+        _timestamp(msg.timestamp, t_ns)
+        self._proto(f"/cam/{cam.name}/calibration", msg, t_ns)
+
+    def _write_tf(self, t_ns: int, tcp_pose: np.ndarray | None) -> None:
+        from foxglove_schemas_protobuf.FrameTransforms_pb2 import FrameTransforms
+
+        pairs = [("world", "base", self.info.T_world_base)]
+        if tcp_pose is not None:
+            pairs.append(("base", "tcp", tcp_pose))
+        pairs += [("base", f"{c.name}_optical", c.T_base_cam) for c in self.info.cameras]
+        msg = FrameTransforms()
+        for parent, child, T in pairs:
+            T = np.asarray(T, dtype=np.float64)
+            tf = msg.transforms.add(parent_frame_id=parent, child_frame_id=child)
+            _timestamp(tf.timestamp, t_ns)
+            tf.translation.x, tf.translation.y, tf.translation.z = (float(v) for v in T[:3, 3])
+            q = rot_to_quat_xyzw(T[:3, :3])
+            tf.rotation.x, tf.rotation.y, tf.rotation.z, tf.rotation.w = (float(v) for v in q)
+        self._proto("/tf", msg, t_ns)
+
+    def write_step(self, t_ns: int, images: Mapping[str, np.ndarray], joint_pos: Sequence[float],
+                   joint_vel: Sequence[float], action: Sequence[float], tcp_pose: np.ndarray | None = None,
+                   depth: Mapping[str, np.ndarray] | None = None, chunk_index: int | None = None) -> None:
+        """One control step: what the sensors delivered at ``t_ns`` and the action then commanded."""
+        for cam in self.info.cameras:
+            if cam.name not in images:
+                raise ValueError(f"write_step: no image for camera {cam.name!r}")
+            self._write_image(t_ns, cam, images[cam.name])
+            self._write_calibration(t_ns, cam)
+            if depth is not None and cam.name in depth:
+                self._write_depth(t_ns, cam, depth[cam.name])
+        self._write_tf(t_ns, tcp_pose)
+        js = {"header": ros2_msgs.header(t_ns, "base"), "name": list(self.info.joint_names),
+              "position": [float(v) for v in joint_pos], "velocity": [float(v) for v in joint_vel],
+              "effort": []}
+        self._w.add_message(self._js_channel, log_time=int(t_ns), data=self._js_encode(js),
+                            publish_time=int(t_ns))
+        self._json("/policy/action", ACTION_SCHEMA, {
+            "action": [float(v) for v in action], "control_mode": self.info.control_mode,
+            "units": list(self.info.action_units), "chunk_index": chunk_index, "step": self._steps,
+        }, t_ns)
+        self._steps += 1
+
+    def close(self, success: bool, rand: Mapping[str, Any] | None = None, instruction: str = "") -> Path:
+        """Write the ``episode`` metadata record, finish the file and move it into place."""
+        if self._closed:
+            return self.path
+        meta = {
+            "robot": self.info.robot, "task": self.info.task, "seed": str(self.info.seed),
+            "success": str(bool(success)).lower(), "instruction": instruction,
+            "fps": repr(float(self.info.fps)), "control_mode": self.info.control_mode,
+            "action_units": json.dumps(self.info.action_units), "policy": self.info.policy,
+            "cameras": json.dumps([c.name for c in self.info.cameras]),
+            "joint_names": json.dumps(self.info.joint_names), "steps": str(self._steps),
+            "rand": json.dumps(rand or {}, default=_json_default, sort_keys=True),
+            **{k: str(v) for k, v in self.info.extra.items()},
+        }
+        self._w.add_metadata("episode", meta)
+        self._w.finish()
+        self._f.flush()
+        os.fsync(self._f.fileno())
+        self._f.close()
+        os.replace(self._tmp, self.path)
+        self._closed = True
+        return self.path
+
+    def abort(self) -> None:
+        """Drop a half-written episode (e.g. on an exception)."""
+        if not self._closed:
+            self._f.close()
+            self._tmp.unlink(missing_ok=True)
+            self._closed = True
+
+
+def _json_default(o: Any) -> Any:
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    if isinstance(o, (np.floating, np.integer, np.bool_)):
+        return o.item()
+    return str(o)
+
+
+class Ros2EpisodeWriter:
+    """Writes a log the way a ROS 2 robot would (sensor_msgs/Image or CompressedImage,
+    CameraInfo, JointState; actions as std_msgs/Float64MultiArray), with ``mcap_ros2``."""
+
+    def __init__(self, path: str | os.PathLike, info: EpisodeInfo, image_format: str = "jpeg",
+                 image_topic: str = "/camera/{name}/image_raw", info_topic: str = "/camera/{name}/camera_info",
+                 joint_topic: str = "/joint_states", action_topic: str = "/action",
+                 encoding: str = "rgb8") -> None:
+        from mcap_ros2.writer import Writer
+
+        self.info, self.image_format, self.encoding = info, image_format, encoding
+        self.image_topic, self.info_topic = image_topic, info_topic
+        self.joint_topic, self.action_topic = joint_topic, action_topic
+        self._w = Writer(str(path))
+        reg = lambda t: self._w.register_msgdef(ros2_msgs.schema_name(t), ros2_msgs.msgdef(t))  # noqa: E731
+        self._image = reg("sensor_msgs/Image")
+        self._cimage = reg("sensor_msgs/CompressedImage")
+        self._cinfo = reg("sensor_msgs/CameraInfo")
+        self._joints = reg("sensor_msgs/JointState")
+        self._action = reg("std_msgs/Float64MultiArray")
+
+    def write_step(self, t_ns: int, images: Mapping[str, np.ndarray], joint_pos: Sequence[float],
+                   joint_vel: Sequence[float], action: Sequence[float] | None,
+                   stamp_ns: int | None = None) -> None:
+        """``stamp_ns`` is the header (capture) stamp; ``t_ns`` the log (receive) time."""
+        stamp_ns = t_ns if stamp_ns is None else stamp_ns
+        for cam in self.info.cameras:
+            rgb = images[cam.name]
+            hdr = ros2_msgs.header(stamp_ns, f"{cam.name}_optical")
+            topic = self.image_topic.format(name=cam.name)
+            if self.image_format == "raw":
+                data = rgb if self.encoding == "rgb8" else cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR)
+                self._w.write_message(topic, self._image, {
+                    "header": hdr, "height": rgb.shape[0], "width": rgb.shape[1], "encoding": self.encoding,
+                    "is_bigendian": 0, "step": rgb.shape[1] * 3, "data": np.ascontiguousarray(data).tobytes()},
+                    log_time=t_ns, publish_time=stamp_ns)
+            else:
+                self._w.write_message(topic, self._cimage, {
+                    "header": hdr, "format": self.image_format, "data": encode_image(rgb, self.image_format)},
+                    log_time=t_ns, publish_time=stamp_ns)
+            K = np.asarray(cam.K, dtype=np.float64)
+            self._w.write_message(self.info_topic.format(name=cam.name), self._cinfo, {
+                "header": hdr, "height": cam.height, "width": cam.width, "distortion_model": "plumb_bob",
+                "d": [0.0] * 5, "k": K.ravel().tolist(), "r": np.eye(3).ravel().tolist(),
+                "p": np.concatenate([K, np.zeros((3, 1))], 1).ravel().tolist(), "binning_x": 0,
+                "binning_y": 0, "roi": {"x_offset": 0, "y_offset": 0, "height": 0, "width": 0,
+                                        "do_rectify": False}}, log_time=t_ns, publish_time=stamp_ns)
+        self._w.write_message(self.joint_topic, self._joints, {
+            "header": ros2_msgs.header(stamp_ns, "base"), "name": list(self.info.joint_names),
+            "position": [float(v) for v in joint_pos], "velocity": [float(v) for v in joint_vel],
+            "effort": []}, log_time=t_ns, publish_time=stamp_ns)
+        if action is not None:
+            self._w.write_message(self.action_topic, self._action, {
+                "layout": {"dim": [], "data_offset": 0}, "data": [float(v) for v in action]},
+                log_time=t_ns, publish_time=stamp_ns)
+
+    def close(self) -> None:
+        self._w.finish()
+
+
+# ============================================================================================
+# Reading
+# ============================================================================================
+
+@dataclass
+class TopicMap:
+    """Which topic carries what. Keys on the command line / in YAML: ``image.<cam>``,
+    ``calibration.<cam>``, ``joint_states``, ``action``, ``instruction``, ``tf``."""
+
+    images: dict[str, str]
+    calibration: dict[str, str] = field(default_factory=dict)
+    joint_states: str = "/robot/joint_states"
+    action: str | None = "/policy/action"
+    instruction: str | None = "/episode/instruction"
+    tf: str | None = "/tf"
+
+    @classmethod
+    def s2r(cls, cameras: Sequence[str]) -> "TopicMap":
+        return cls(images={c: f"/cam/{c}/image" for c in cameras},
+                   calibration={c: f"/cam/{c}/calibration" for c in cameras})
+
+    KEYS = ("image.<camera>", "calibration.<camera>", "joint_states", "action", "instruction", "tf")
+
+    def apply(self, key: str, topic: str | None) -> None:
+        key = key.strip()
+        topic = None if topic in (None, "", "none", "null") else str(topic).strip()
+        head, _, cam = key.partition(".")
+        if head in ("image", "images") and cam:
+            if topic is None:
+                self.images.pop(cam, None)
+            else:
+                self.images[cam] = topic
+        elif head == "calibration" and cam:
+            if topic is None:
+                self.calibration.pop(cam, None)
+            else:
+                self.calibration[cam] = topic
+        elif key in ("joint_states", "action", "instruction", "tf") and not cam:
+            if key == "joint_states" and topic is None:
+                raise S2RError("The joint_states topic cannot be empty: the policy needs proprioception.")
+            setattr(self, key, topic)
+        else:
+            raise S2RError(f"Unknown topic-map key {key!r}. Accepted keys: {', '.join(self.KEYS)}.")
+
+    def update(self, items: Sequence[str] = (), yaml_path: str | os.PathLike | None = None) -> "TopicMap":
+        """Apply a YAML file, then ``key=/topic`` items from the command line."""
+        if yaml_path is not None:
+            for k, v in _load_topic_yaml(yaml_path).items():
+                self.apply(k, v)
+        for it in items:
+            if "=" not in it:
+                raise S2RError(f"Topic mapping {it!r} must look like key=/topic (e.g. image.front=/camera/image_raw).")
+            k, v = it.split("=", 1)
+            self.apply(k, v)
+        return self
+
+    def wanted(self) -> set[str]:
+        t = set(self.images.values()) | set(self.calibration.values()) | {self.joint_states}
+        return t | {x for x in (self.action, self.instruction, self.tf) if x}
+
+
+def _load_topic_yaml(path: str | os.PathLike) -> dict[str, Any]:
+    import yaml
+
+    p = Path(path)
+    if not p.is_file():
+        raise S2RError(f"Topic-map file {str(p)!r} does not exist.")
+    data = yaml.safe_load(p.read_text()) or {}
+    if not isinstance(data, dict):
+        raise S2RError(f"Topic-map file {str(p)!r} must be a mapping of key: /topic.")
+    flat: dict[str, Any] = {}
+    for k, v in data.items():
+        if isinstance(v, dict):  # nested form: images: {front: /topic}
+            flat.update({f"{k}.{c}": t for c, t in v.items()})
+        else:
+            flat[str(k)] = v
+    return flat
+
+
+@dataclass
+class Series:
+    """Messages of one topic in file order: log (receive) times and decoded messages."""
+
+    topic: str
+    schema: str
+    log_times: list[int] = field(default_factory=list)
+    msgs: list[Any] = field(default_factory=list)
+
+    def times(self) -> np.ndarray:
+        return np.asarray(self.log_times, dtype=np.int64)
+
+
+@dataclass
+class RawLog:
+    path: Path
+    topics: dict[str, str]              # every topic in the file -> schema name
+    counts: dict[str, int]              # messages per topic (all topics)
+    series: dict[str, Series]           # decoded messages of the wanted topics
+    metadata: dict[str, dict[str, str]]
+    problem: str | None = None          # set when the file is truncated/corrupt and partial reads are allowed
+
+
+def _decoder(schema: Any, channel: Any, factories: list) -> Any:
+    if channel.message_encoding == "json":
+        return lambda data: json.loads(data)
+    for f in factories:
+        d = f.decoder_for(channel.message_encoding, schema)
+        if d is not None:
+            return d
+    raise S2RError(
+        f"Topic {channel.topic!r} uses message encoding {channel.message_encoding!r} with schema "
+        f"{getattr(schema, 'name', None)!r}, which s2r cannot decode. Accepted: protobuf (Foxglove "
+        "schemas), cdr (ROS 2 ros2msg schemas) and json.")
+
+
+def _read_report(path: Path, counts: dict[str, int], series: dict[str, Series]) -> str:
+    if not counts:
+        return "no messages could be read"
+    parts = [f"{t}: {n}" for t, n in sorted(counts.items())]
+    times = [t for s in series.values() for t in s.log_times]
+    span = f"; readable time span {(max(times) - min(times)) / 1e9:.3f} s" if times else ""
+    return f"{sum(counts.values())} messages could be read ({', '.join(parts)}){span}"
+
+
+def read_mcap(path: str | os.PathLike, wanted: set[str] | None = None, allow_partial: bool = False) -> RawLog:
+    """Read every record in file order (so damage is found where it is and reordered timestamps
+    are noticed, which an indexed, log-time-ordered read would hide)."""
+    from mcap.exceptions import InvalidMagic
+    from mcap.records import Channel, Message, Metadata, Schema
+    from mcap.stream_reader import StreamReader
+    from mcap_protobuf.decoder import DecoderFactory as ProtoFactory
+    from mcap_ros2.decoder import DecoderFactory as Ros2Factory
+
+    path = Path(path)
+    if not path.is_file():
+        raise S2RError(f"Log {str(path)!r} does not exist.")
+    factories = [ProtoFactory(), Ros2Factory()]
+    schemas: dict[int, Any] = {}
+    channels: dict[int, Any] = {}
+    decoders: dict[int, Any] = {}
+    topics: dict[str, str] = {}
+    counts: dict[str, int] = {}
+    series: dict[str, Series] = {}
+    metadata: dict[str, dict[str, str]] = {}
+    problem = None
+    with open(path, "rb") as f:
+        reader = StreamReader(f, validate_crcs=True, record_size_limit=1 << 30)
+        try:
+            for rec in reader.records:
+                if isinstance(rec, Schema):
+                    schemas[rec.id] = rec
+                elif isinstance(rec, Channel):
+                    channels[rec.id] = rec
+                    topics[rec.topic] = getattr(schemas.get(rec.schema_id), "name", "")
+                elif isinstance(rec, Message):
+                    ch = channels.get(rec.channel_id)
+                    if ch is None:
+                        raise ValueError(f"message on unknown channel id {rec.channel_id}")
+                    if wanted is not None and ch.topic not in wanted:
+                        counts[ch.topic] = counts.get(ch.topic, 0) + 1
+                        continue
+                    if rec.channel_id not in decoders:
+                        decoders[rec.channel_id] = _decoder(schemas.get(ch.schema_id), ch, factories)
+                    msg = decoders[rec.channel_id](rec.data)
+                    s = series.setdefault(ch.topic, Series(ch.topic, topics[ch.topic]))
+                    s.log_times.append(int(rec.log_time))
+                    s.msgs.append(msg)
+                    counts[ch.topic] = counts.get(ch.topic, 0) + 1
+                elif isinstance(rec, Metadata):
+                    metadata[rec.name] = dict(rec.metadata)
+        except S2RError:
+            raise
+        except InvalidMagic as e:
+            raise S2RError(f"{str(path)!r} is not an MCAP file ({e}).") from None
+        except Exception as e:  # EndOfFile, CRC errors, zstd errors, struct errors ...
+            what = _read_report(path, counts, series)
+            problem = (f"Log {str(path)!r} is truncated or corrupt at about byte {f.tell()} of "
+                       f"{path.stat().st_size} ({type(e).__name__}: {e}); {what}.")
+            if not allow_partial:
+                raise S2RError(problem + " Re-record or repair the file (e.g. `mcap recover`), "
+                               "or pass --allow-partial to evaluate what could be read.") from None
+    return RawLog(path, topics, counts, series, metadata, problem)
+
+
+def check_monotonic(series: Series) -> None:
+    t = series.times()
+    if t.size > 1:
+        bad = np.nonzero(np.diff(t) < 0)[0]
+        if bad.size:
+            i = int(bad[0])
+            raise S2RError(
+                f"Topic {series.topic!r} has out-of-order timestamps: message {i + 1} has log time "
+                f"{t[i + 1]} ns, earlier than message {i} at {t[i]} ns ({bad.size} such place(s)). "
+                "Timestamps on each topic must not decrease; fix the recorder's clock or re-sort the log.")
+
+
+# ---- decoding into arrays ----------------------------------------------------------------
+
+@dataclass
+class CameraStream:
+    name: str
+    topic: str
+    times: np.ndarray
+    msgs: list[Any]
+    schema: str
+    K: np.ndarray | None = None
+    calib_size: tuple[int, int] | None = None   # (width, height) from the calibration
+
+    def frame(self, i: int) -> np.ndarray:
+        return decode_image(self.msgs[i], self.schema, f"{self.topic} message {i}")
+
+
+@dataclass
+class LoggedEpisode:
+    path: Path
+    cameras: dict[str, CameraStream]
+    joint_names: list[str]
+    joint_times: np.ndarray
+    joint_pos: np.ndarray                   # [T, J]
+    joint_vel: np.ndarray                   # [T, J]
+    action_times: np.ndarray
+    actions: np.ndarray                     # [T, A]
+    chunk_index: list[int | None]
+    tcp_times: np.ndarray | None = None
+    tcp_pose: np.ndarray | None = None      # [T, 4, 4] tcp in base frame
+    cam_pose: dict[str, np.ndarray] = field(default_factory=dict)   # last base->cam optical
+    world_base: np.ndarray | None = None
+    instruction: str | None = None
+    metadata: dict[str, str] = field(default_factory=dict)
+    problem: str | None = None
+
+
+_IMAGE_SCHEMAS = ("foxglove.CompressedImage", "foxglove.RawImage", "sensor_msgs/msg/Image",
+                  "sensor_msgs/msg/CompressedImage")
+
+
+def decode_image(msg: Any, schema: str, where: str) -> np.ndarray:
+    """Any supported image message -> RGB uint8 [H, W, 3]."""
+    if schema in ("foxglove.CompressedImage", "sensor_msgs/msg/CompressedImage"):
+        arr = cv2.imdecode(np.frombuffer(bytes(msg.data), np.uint8), cv2.IMREAD_COLOR)
+        if arr is None:
+            raise S2RError(f"{where}: the {msg.format!r} image data could not be decoded (corrupt image).")
+        return cv2.cvtColor(arr, cv2.COLOR_BGR2RGB)
+    enc = str(msg.encoding)
+    h, w = int(msg.height), int(msg.width)
+    ch = {"rgb8": 3, "bgr8": 3, "rgba8": 4, "bgra8": 4, "mono8": 1}.get(enc)
+    if ch is None:
+        raise S2RError(f"{where}: image encoding {enc!r} is not a colour image encoding s2r reads. "
+                       "Accepted: rgb8, bgr8, rgba8, bgra8, mono8.")
+    data = np.frombuffer(bytes(msg.data), np.uint8)
+    step = int(msg.step) or w * ch
+    if data.size < step * h:
+        raise S2RError(f"{where}: {data.size} bytes of image data for a {w}x{h} {enc} image "
+                       f"(expected {step * h}).")
+    img = data[: step * h].reshape(h, step)[:, : w * ch].reshape(h, w, ch)
+    conv = {"bgr8": cv2.COLOR_BGR2RGB, "rgba8": cv2.COLOR_RGBA2RGB, "bgra8": cv2.COLOR_BGRA2RGB,
+            "mono8": cv2.COLOR_GRAY2RGB}.get(enc)
+    return np.ascontiguousarray(cv2.cvtColor(img, conv) if conv is not None else img)
+
+
+def _calibration(msg: Any, schema: str) -> tuple[np.ndarray, tuple[int, int]]:
+    k = msg.K if schema == "foxglove.CameraCalibration" else msg.k
+    return np.asarray(list(k), dtype=np.float64).reshape(3, 3), (int(msg.width), int(msg.height))
+
+
+def _action_vector(msg: Any, schema: str, where: str) -> tuple[list[float], int | None]:
+    if isinstance(msg, dict) and "action" in msg:
+        return [float(v) for v in msg["action"]], msg.get("chunk_index")
+    if isinstance(msg, list):
+        return [float(v) for v in msg], None
+    if hasattr(msg, "data") and schema.startswith("std_msgs/msg/Float"):
+        return [float(v) for v in msg.data], None
+    raise S2RError(f"{where}: cannot read an action vector from a {schema or type(msg).__name__!r} message. "
+                   "Accepted: s2r JSON /policy/action, a JSON list, std_msgs/msg/Float64MultiArray or "
+                   "Float32MultiArray.")
+
+
+def _tf_pairs(msg: Any, schema: str) -> list[tuple[str, str, np.ndarray]]:
+    """(parent, child, T) from foxglove.FrameTransforms or tf2_msgs/msg/TFMessage."""
+    out = []
+    if schema == "foxglove.FrameTransforms":
+        for tf in msg.transforms:
+            T = np.eye(4)
+            T[:3, :3] = quat_xyzw_to_rot([tf.rotation.x, tf.rotation.y, tf.rotation.z, tf.rotation.w])
+            T[:3, 3] = [tf.translation.x, tf.translation.y, tf.translation.z]
+            out.append((tf.parent_frame_id, tf.child_frame_id, T))
+    elif schema == "tf2_msgs/msg/TFMessage":
+        for ts in msg.transforms:
+            tr, r = ts.transform.translation, ts.transform.rotation
+            T = np.eye(4)
+            T[:3, :3] = quat_xyzw_to_rot([r.x, r.y, r.z, r.w])
+            T[:3, 3] = [tr.x, tr.y, tr.z]
+            out.append((ts.header.frame_id, ts.child_frame_id, T))
+    return out
+
+
+def _missing_topic(kind: str, topic: str, raw: RawLog, key: str) -> S2RError:
+    present = ", ".join(f"{t} ({s})" for t, s in sorted(raw.topics.items())) or "none"
+    return S2RError(
+        f"Log {str(raw.path)!r} has no messages on the {kind} topic {topic!r}. Topics in the log: "
+        f"{present}. Map the right topic with --topic {key}=/your/topic or a --topics YAML file.")
+
+
+def load_episode(path: str | os.PathLike, topics: TopicMap, joint_names: Sequence[str] | None = None,
+                 allow_partial: bool = False) -> LoggedEpisode:
+    """Read a log (ours or ROS 2) into arrays, checking topics, order and joint names."""
+    raw = read_mcap(path, topics.wanted(), allow_partial)
+    for s in raw.series.values():
+        check_monotonic(s)
+    cams: dict[str, CameraStream] = {}
+    for cam, topic in topics.images.items():
+        s = raw.series.get(topic)
+        if s is None or not s.msgs:
+            log_cams = sorted({t.split("/")[2] for t in raw.topics if t.startswith("/cam/") and t.endswith("/image")})
+            hint = f" Cameras in this log: {', '.join(log_cams)}." if log_cams else ""
+            err = _missing_topic(f"image (camera {cam!r})", topic, raw, f"image.{cam}")
+            raise S2RError(str(err) + hint)
+        if s.schema not in _IMAGE_SCHEMAS:
+            raise S2RError(f"Topic {topic!r} (camera {cam!r}) has schema {s.schema!r}, not an image. "
+                           f"Accepted: {', '.join(_IMAGE_SCHEMAS)}.")
+        cs = CameraStream(cam, topic, s.times(), s.msgs, s.schema)
+        ctopic = topics.calibration.get(cam)
+        if ctopic and ctopic in raw.series:
+            cal = raw.series[ctopic]
+            cs.K, cs.calib_size = _calibration(cal.msgs[0], cal.schema)
+        cams[cam] = cs
+
+    js = raw.series.get(topics.joint_states)
+    if js is None or not js.msgs:
+        raise _missing_topic("joint-state", topics.joint_states, raw, "joint_states")
+    names = list(js.msgs[0].name)
+    want = list(joint_names) if joint_names else names
+    missing = [n for n in want if n not in names]
+    if missing:
+        raise S2RError(f"Joint states on {topics.joint_states!r} name joints {names}, but the policy "
+                       f"needs {want}; missing: {missing}.")
+    pos, vel = [], []
+    for i, m in enumerate(js.msgs):
+        idx = {n: j for j, n in enumerate(m.name)}
+        if any(n not in idx for n in want):
+            raise S2RError(f"{topics.joint_states!r} message {i} lacks joints "
+                           f"{[n for n in want if n not in idx]}.")
+        p, v = list(m.position), list(m.velocity)
+        pos.append([p[idx[n]] for n in want])
+        vel.append([v[idx[n]] if idx[n] < len(v) else 0.0 for n in want])
+
+    actions, chunk = [], []
+    a_times = np.zeros(0, np.int64)
+    if topics.action:
+        a = raw.series.get(topics.action)
+        if a is None or not a.msgs:
+            raise _missing_topic("action", topics.action, raw, "action")
+        for i, m in enumerate(a.msgs):
+            vec, ci = _action_vector(m, a.schema, f"{topics.action!r} message {i}")
+            if actions and len(vec) != len(actions[0]):
+                raise S2RError(f"{topics.action!r} message {i} has {len(vec)} action dimensions, "
+                               f"message 0 has {len(actions[0])}.")
+            actions.append(vec)
+            chunk.append(ci)
+        a_times = a.times()
+
+    ep = LoggedEpisode(raw.path, cams, want, js.times(), np.asarray(pos, np.float64),
+                       np.asarray(vel, np.float64), a_times,
+                       np.asarray(actions, np.float64).reshape(len(actions), -1), chunk,
+                       metadata=raw.metadata.get("episode", {}), problem=raw.problem)
+    _load_tf(ep, raw, topics)
+    if topics.instruction and topics.instruction in raw.series:
+        m = raw.series[topics.instruction].msgs[0]
+        ep.instruction = m.get("text") if isinstance(m, dict) else str(getattr(m, "data", m))
+    return ep
+
+
+def _load_tf(ep: LoggedEpisode, raw: RawLog, topics: TopicMap) -> None:
+    s = raw.series.get(topics.tf) if topics.tf else None
+    if s is None:
+        return
+    t_tcp, tcp = [], []
+    for t, m in zip(s.log_times, s.msgs):
+        for parent, child, T in _tf_pairs(m, s.schema):
+            if parent == "base" and child == "tcp":
+                t_tcp.append(t)
+                tcp.append(T)
+            elif parent == "base" and child.endswith("_optical"):
+                ep.cam_pose[child[: -len("_optical")]] = T
+            elif parent == "world" and child == "base":
+                ep.world_base = T
+    if tcp:
+        ep.tcp_times, ep.tcp_pose = np.asarray(t_tcp, np.int64), np.stack(tcp)
+
+
+def latest_at(times: np.ndarray, t: int) -> int:
+    """Index of the last message received at or before ``t`` (-1 if none yet)."""
+    return int(np.searchsorted(times, t, side="right")) - 1
