@@ -21,6 +21,10 @@ class RobotSpec:
     param_source: str              # where kinematics/limits come from
     tcp_link: str = "tcp"
     notes: dict[str, str] = field(default_factory=dict)
+    visual_triangles: int = 0      # total triangles of the shipped visual meshes
+    flange_link: str = ""          # URDF link of the arm's tool flange (before the gripper)
+    urdf_path: str = ""            # the shipped URDF
+    workspace: str = ""            # reachable workspace above the table (text, see docs/robots.md)
 
 
 ROBOTS: Registry[RobotSpec] = Registry("robot", populate="s2r.robots.all")

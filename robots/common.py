@@ -1,0 +1,227 @@
+"""Shared ManiSkill agent machinery for every s2r robot.
+
+Every s2r agent has the same action semantics (see ``docs/robots.md``):
+
+* arm part in SI units per 20 Hz control step, *not* normalised, and clipped to the documented
+  bounds (ManiSkill does not clip un-normalised actions, so our controller subclasses do);
+* ``pd_ee_delta_pose`` rotation is an axis-angle vector (rad) about the tool-centre point,
+  expressed in the robot-base frame (ManiSkill's stock controller reads XYZ Euler angles);
+* the last action dimension is the gripper, normalised: ``+1`` fully open, ``-1`` closed;
+* the tool frame is the URDF link ``tcp`` (between the fingertips, +z pointing out of the hand,
+  fingers opening along +-y).
+"""
+from __future__ import annotations
+
+import json
+from copy import deepcopy
+from dataclasses import dataclass
+from pathlib import Path
+from typing import ClassVar, Sequence
+
+import numpy as np
+import sapien
+import torch
+
+from mani_skill.agents.base_agent import BaseAgent, Keyframe
+from mani_skill.agents.controllers import (
+    PDEEPosController,
+    PDEEPosControllerConfig,
+    PDEEPoseController,
+    PDEEPoseControllerConfig,
+    PDJointPosController,
+    PDJointPosControllerConfig,
+    PDJointPosMimicControllerConfig,
+    deepcopy_dict,
+)
+from mani_skill.utils import common, sapien_utils
+from mani_skill.utils.geometry.rotation_conversions import axis_angle_to_quaternion, quaternion_multiply
+from mani_skill.utils.structs.actor import Actor
+from mani_skill.utils.structs.pose import Pose
+
+ASSETS = Path(__file__).resolve().parent / "assets"
+
+# Action bounds shared by every robot (per 20 Hz control step).
+EE_POS_STEP = 0.05      # m
+EE_ROT_STEP = 0.2       # rad (norm of the axis-angle vector)
+JOINT_STEP = 0.1        # rad (or m for prismatic joints)
+
+
+def asset_info(robot: str) -> dict:
+    p = ASSETS / robot / "info.json"
+    return json.loads(p.read_text()) if p.exists() else {}
+
+
+# --------------------------------------------------------------------------------------------- #
+# controllers: clip un-normalised SI actions to the action space; axis-angle EE rotation
+# --------------------------------------------------------------------------------------------- #
+def _clip_to_space(ctrl, action: torch.Tensor) -> torch.Tensor:
+    space = ctrl.single_action_space
+    low = torch.as_tensor(space.low, dtype=action.dtype, device=action.device)
+    high = torch.as_tensor(space.high, dtype=action.dtype, device=action.device)
+    return torch.maximum(torch.minimum(action, high), low)
+
+
+class ClippedJointPosController(PDJointPosController):
+    def _preprocess_action(self, action):
+        action = super()._preprocess_action(action)
+        return action if self._normalize_action else _clip_to_space(self, action)
+
+
+@dataclass
+class ClippedJointPosControllerConfig(PDJointPosControllerConfig):
+    controller_cls = ClippedJointPosController
+
+
+class ClippedEEPosController(PDEEPosController):
+    def _preprocess_action(self, action):
+        action = super()._preprocess_action(action)
+        return action if self._normalize_action else _clip_to_space(self, action)
+
+
+@dataclass
+class ClippedEEPosControllerConfig(PDEEPosControllerConfig):
+    controller_cls = ClippedEEPosController
+
+
+class AxisAngleEEPoseController(PDEEPoseController):
+    """EE delta pose: (dx, dy, dz) m in the base frame + axis-angle (rad) about the TCP, base-aligned."""
+
+    def _preprocess_action(self, action):
+        action = super()._preprocess_action(action)
+        if self._normalize_action:
+            return action
+        pos = _clip_to_space(self, action)[:, :3]
+        rot = action[:, 3:6].clone()
+        lim = float(np.max(np.abs(self.config.rot_upper)))
+        norm = torch.linalg.norm(rot, dim=1, keepdim=True)
+        rot = torch.where(norm > lim, rot * (lim / norm.clamp_min(1e-12)), rot)
+        return torch.hstack([pos, rot])
+
+    def compute_target_pose(self, prev_ee_pose_at_base: Pose, action):
+        assert self.config.use_delta and self.config.frame == "root_translation:root_aligned_body_rotation"
+        delta_q = axis_angle_to_quaternion(action[:, 3:6])
+        q = quaternion_multiply(delta_q, prev_ee_pose_at_base.q)
+        p = prev_ee_pose_at_base.p + action[:, 0:3]
+        return Pose.create_from_pq(p, q)
+
+
+@dataclass
+class AxisAngleEEPoseControllerConfig(PDEEPoseControllerConfig):
+    controller_cls = AxisAngleEEPoseController
+
+
+# --------------------------------------------------------------------------------------------- #
+# agent base
+# --------------------------------------------------------------------------------------------- #
+class S2RAgent(BaseAgent):
+    """Base for s2r robots: a serial arm ending in a parallel two-finger gripper and a ``tcp`` link."""
+
+    robot_name: ClassVar[str] = ""
+    arm_joint_names: ClassVar[list[str]] = []
+    gripper_joint_names: ClassVar[list[str]] = []   # [left (driven), right (mimics left)]
+    finger_link_names: ClassVar[list[str]] = []     # [left, right]
+    # finger opening directions in each finger link's frame (left, right)
+    finger_open_axes: ClassVar[tuple[tuple[float, float, float], ...]] = ((0, 1, 0), (0, -1, 0))
+    gripper_open: ClassVar[float] = 0.04            # m per finger, fully open
+    gripper_closed: ClassVar[float] = 0.0           # m per finger, fully closed (drive target)
+    ee_link_name: ClassVar[str] = "tcp"
+    rest_qpos: ClassVar[Sequence[float]] = ()
+
+    arm_stiffness: ClassVar[float | Sequence[float]] = 1e3
+    arm_damping: ClassVar[float | Sequence[float]] = 1e2
+    arm_force_limit: ClassVar[float | Sequence[float]] = 100
+    gripper_stiffness: ClassVar[float] = 1e3
+    gripper_damping: ClassVar[float] = 1e2
+    gripper_force_limit: ClassVar[float] = 100
+
+    ee_pos_step: ClassVar[float] = EE_POS_STEP
+    ee_rot_step: ClassVar[float] = EE_ROT_STEP
+    joint_step: ClassVar[float] = JOINT_STEP
+
+    def __init_subclass__(cls, **kw):
+        super().__init_subclass__(**kw)
+        if cls.rest_qpos:
+            cls.keyframes = dict(rest=Keyframe(qpos=np.asarray(cls.rest_qpos, dtype=np.float64), pose=sapien.Pose()))
+        if cls.finger_link_names and cls.urdf_config is None:
+            cls.urdf_config = dict(
+                _materials=dict(gripper=dict(static_friction=2.0, dynamic_friction=2.0, restitution=0.0)),
+                link={n: dict(material="gripper", patch_radius=0.1, min_patch_radius=0.1)
+                      for n in cls.finger_link_names},
+            )
+
+    # ---- controllers -------------------------------------------------------------------------
+    def _gripper_config(self):
+        left, right = self.gripper_joint_names
+        return PDJointPosMimicControllerConfig(
+            self.gripper_joint_names, lower=self.gripper_closed, upper=self.gripper_open,
+            stiffness=self.gripper_stiffness, damping=self.gripper_damping,
+            force_limit=self.gripper_force_limit, normalize_action=True,  # -1 closed, +1 open
+            mimic={right: {"joint": left}},
+        )
+
+    @property
+    def _controller_configs(self):
+        arm = dict(joint_names=self.arm_joint_names, stiffness=self.arm_stiffness,
+                   damping=self.arm_damping, force_limit=self.arm_force_limit)
+        joint_pos = ClippedJointPosControllerConfig(lower=None, upper=None, normalize_action=False, **arm)
+        joint_delta = ClippedJointPosControllerConfig(lower=-self.joint_step, upper=self.joint_step,
+                                                      use_delta=True, normalize_action=False, **arm)
+        joint_target_delta = deepcopy(joint_delta)
+        joint_target_delta.use_target = True
+        ee = dict(ee_link=self.ee_link_name, urdf_path=self.urdf_path, normalize_action=False, **arm)
+        ee_delta_pos = ClippedEEPosControllerConfig(pos_lower=-self.ee_pos_step, pos_upper=self.ee_pos_step, **ee)
+        ee_delta_pose = AxisAngleEEPoseControllerConfig(
+            pos_lower=-self.ee_pos_step, pos_upper=self.ee_pos_step,
+            rot_lower=-self.ee_rot_step, rot_upper=self.ee_rot_step, **ee)
+        ee_target_delta_pos = deepcopy(ee_delta_pos)
+        ee_target_delta_pos.use_target = True
+        ee_target_delta_pose = deepcopy(ee_delta_pose)
+        ee_target_delta_pose.use_target = True
+        g = self._gripper_config()
+        configs = dict(
+            pd_joint_pos=dict(arm=joint_pos, gripper=g),
+            pd_joint_delta_pos=dict(arm=joint_delta, gripper=g),
+            pd_ee_delta_pos=dict(arm=ee_delta_pos, gripper=g),
+            pd_ee_delta_pose=dict(arm=ee_delta_pose, gripper=g),
+            pd_joint_target_delta_pos=dict(arm=joint_target_delta, gripper=g),
+            pd_ee_target_delta_pos=dict(arm=ee_target_delta_pos, gripper=g),
+            pd_ee_target_delta_pose=dict(arm=ee_target_delta_pose, gripper=g),
+        )
+        return deepcopy_dict(configs)
+
+    # ---- the interface tasks use (same as ManiSkill's Panda) ----------------------------------
+    def _after_init(self):
+        links = self.robot.get_links()
+        self.finger1_link = sapien_utils.get_obj_by_name(links, self.finger_link_names[0])
+        self.finger2_link = sapien_utils.get_obj_by_name(links, self.finger_link_names[1])
+        self.tcp = sapien_utils.get_obj_by_name(links, self.ee_link_name)
+
+    def is_grasping(self, object: Actor, min_force: float = 0.5, max_angle: float = 85):
+        """Both fingers touch ``object`` with >= ``min_force`` N, each pushing against its opening direction."""
+        flags = []
+        for link, axis in zip((self.finger1_link, self.finger2_link), self.finger_open_axes):
+            forces = self.scene.get_pairwise_contact_forces(link, object)
+            rot = link.pose.to_transformation_matrix()[..., :3, :3]
+            direction = rot @ torch.as_tensor(axis, dtype=rot.dtype, device=rot.device)
+            angle = common.compute_angle_between(direction, forces)
+            flags.append((torch.linalg.norm(forces, axis=1) >= min_force) & (torch.rad2deg(angle) <= max_angle))
+        return flags[0] & flags[1]
+
+    def is_static(self, threshold: float = 0.2):
+        qvel = self.robot.get_qvel()[..., : len(self.arm_joint_names)]
+        return torch.max(torch.abs(qvel), 1)[0] <= threshold
+
+    @property
+    def tcp_pos(self):
+        return self.tcp.pose.p
+
+    @property
+    def tcp_pose(self):
+        return self.tcp.pose
+
+    @property
+    def gripper_opening(self) -> torch.Tensor:
+        """Total finger opening in metres (sum of both finger joints)."""
+        q = self.robot.get_qpos()
+        idx = [self.robot.active_joints_map[n].active_index[0] for n in self.gripper_joint_names]
+        return q[..., idx[0]] + q[..., idx[1]]
