@@ -1,0 +1,99 @@
+"""chunk_vla: shapes, registry, normaliser, a real overfitting check, scripting."""
+from __future__ import annotations
+
+import pytest
+import torch
+
+from s2r.errors import S2RError
+from s2r.trainers.policies import POLICIES, build_policy
+
+P, A, K = 9, 4, 7
+
+
+def make_batch(b: int, n_cam: int = 2, size: int = 64, chunk: int = 8, seed: int = 0) -> dict:
+    g = torch.Generator().manual_seed(seed)
+    k = torch.tensor([[50.0, 0, size / 2], [0, 50.0, size / 2], [0, 0, 1]])
+    return {
+        "rgb": torch.randint(0, 256, (b, n_cam, size, size, 3), generator=g, dtype=torch.uint8),
+        "intrinsic": k.expand(b, n_cam, 3, 3).clone(),
+        "extrinsic": torch.eye(4).expand(b, n_cam, 4, 4).clone(),
+        "proprio": torch.randn(b, P, generator=g),
+        "lang": torch.nn.functional.normalize(torch.randn(b, 384, generator=g), dim=-1),
+        "privileged": torch.randn(b, K, generator=g),
+        "action": torch.randn(b, chunk, A, generator=g),
+    }
+
+
+def small_policy(**kw):
+    cfg = dict(proprio_dim=P, action_dim=A, privileged_dim=K, chunk=8, encoder_input=64,
+               encoder_channels=[8, 16, 32, 32], token_grid=4, d_model=64, head_layers=1)
+    cfg.update(kw)
+    return build_policy("chunk_vla", cfg)
+
+
+def test_registry_lists_chunk_vla_and_rejects_unknown():
+    assert "chunk_vla" in POLICIES.names()
+    with pytest.raises(S2RError, match="chunk_vla"):
+        POLICIES.get("chunk_vl")
+    with pytest.raises(S2RError, match="Unknown key"):
+        build_policy("chunk_vla", {"proprio_dim": P, "action_dim": A, "not_a_field": 1})
+
+
+def test_shapes_and_normaliser():
+    pol = small_policy().eval()
+    b = make_batch(3)
+    assert pol.predict_chunk(b).shape == (3, 8, A)
+    stats = {"mean": torch.full((A,), 2.0), "std": torch.full((A,), 0.5)}
+    pol.set_normalizer(stats, {"mean": torch.zeros(P), "std": torch.ones(P)})
+    a = torch.randn(5, A)
+    assert torch.allclose(pol.unnormalize_action(pol.normalize_action(a)), a, atol=1e-6)
+    assert torch.allclose(pol.act_chunk(b), pol.predict_chunk(b) * 0.5 + 2.0, atol=1e-5)
+    out = pol.loss(b)
+    assert {"loss", "action", "privileged"} <= set(out)
+    # depth as a 4th channel, one camera
+    pol_d = small_policy(use_depth=True, cameras=["front"]).eval()
+    b1 = make_batch(2, n_cam=1)
+    b1["depth"] = torch.rand(2, 1, 64, 64, 1)
+    assert pol_d.predict_chunk(b1).shape == (2, 8, A)
+
+
+def test_instruction_changes_prediction():
+    torch.manual_seed(0)
+    pol = small_policy().eval()
+    b = make_batch(2)
+    b2 = dict(b, lang=torch.roll(b["lang"], 1, dims=-1))
+    assert not torch.allclose(pol.predict_chunk(b), pol.predict_chunk(b2))
+
+
+def test_overfits_tiny_fixed_batch():
+    torch.manual_seed(0)
+    pol = small_policy(aux_weights={})
+    b = make_batch(8, size=48)
+    opt = torch.optim.AdamW(pol.parameters(), lr=2e-3)
+    first = float(pol.loss(b)["loss"])
+    for _ in range(150):
+        loss = pol.loss(b)["loss"]
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+    last = float(pol.loss(b)["loss"])
+    assert first > 0.6, first          # L1 on unit-normal targets starts near 0.8
+    assert last < 0.25 * first, (first, last)
+
+
+def test_predict_chunk_scripts(tmp_path):
+    pol = small_policy().eval()
+    b = make_batch(1)
+    wrapped = torch.jit.script(_Deploy(pol))
+    args = (b["rgb"], b["intrinsic"], b["extrinsic"], b["proprio"], b["lang"])
+    assert torch.allclose(wrapped(*args), pol.predict_chunk(b), atol=1e-5)
+
+
+class _Deploy(torch.nn.Module):
+    def __init__(self, pol):
+        super().__init__()
+        self.pol = pol
+
+    def forward(self, rgb, intrinsic, extrinsic, proprio, lang):
+        return self.pol.predict_chunk({"rgb": rgb, "intrinsic": intrinsic, "extrinsic": extrinsic,
+                                       "proprio": proprio, "lang": lang})

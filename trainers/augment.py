@@ -1,0 +1,58 @@
+"""Image augmentation for imitation: random shift (pad + crop, per image) and colour jitter.
+Works on the policy batch's uint8 images so the policy's own preprocessing is unchanged."""
+from __future__ import annotations
+
+import torch
+import torch.nn.functional as F
+from torch import Tensor
+
+
+def random_shift(x: Tensor, pad: int, generator: torch.Generator | None = None) -> Tensor:
+    """float [M, C, H, W]: replicate-pad by ``pad`` px, crop back at a random integer offset."""
+    if pad <= 0:
+        return x
+    m, _, h, w = x.shape
+    padded = F.pad(x, (pad, pad, pad, pad), mode="replicate")
+    ox = torch.randint(0, 2 * pad + 1, (m,), generator=generator)
+    oy = torch.randint(0, 2 * pad + 1, (m,), generator=generator)
+    rows = (oy[:, None] + torch.arange(h)[None]).clamp_max(h + 2 * pad - 1)   # [M, H]
+    cols = (ox[:, None] + torch.arange(w)[None]).clamp_max(w + 2 * pad - 1)   # [M, W]
+    idx_m = torch.arange(m)[:, None, None]
+    out = padded.permute(0, 2, 3, 1)[idx_m, rows[:, :, None], cols[:, None, :]]  # [M, H, W, C]
+    return out.permute(0, 3, 1, 2)
+
+
+def color_jitter(x: Tensor, amount: float, generator: torch.Generator | None = None) -> Tensor:
+    """float [M, 3, H, W] in [0, 1]: random brightness, contrast and saturation in 1 ± amount."""
+    if amount <= 0:
+        return x
+    m = x.shape[0]
+
+    def factor() -> Tensor:
+        return (1 + amount * (2 * torch.rand(m, 1, 1, 1, generator=generator) - 1))
+
+    x = x * factor()
+    mean = x.mean(dim=(1, 2, 3), keepdim=True)
+    x = (x - mean) * factor() + mean
+    gray = x.mean(dim=1, keepdim=True)
+    x = (x - gray) * factor() + gray
+    return x.clamp(0, 1)
+
+
+def augment_batch(batch: dict[str, Tensor], shift_px: int, jitter: float,
+                  generator: torch.Generator | None = None) -> dict[str, Tensor]:
+    """Shift ``rgb`` (and ``depth``, with the same offsets) per image, then jitter ``rgb``."""
+    rgb = batch["rgb"]
+    b, n, h, w, _ = rgb.shape
+    x = rgb.reshape(b * n, h, w, 3).permute(0, 3, 1, 2).float() / 255.0
+    has_depth = "depth" in batch
+    if has_depth:
+        x = torch.cat([x, batch["depth"].reshape(b * n, h, w, 1).permute(0, 3, 1, 2).float()], 1)
+    x = random_shift(x, shift_px, generator)
+    out = dict(batch)
+    if has_depth:
+        out["depth"] = x[:, 3:].permute(0, 2, 3, 1).reshape(b, n, h, w, 1)
+        x = x[:, :3]
+    x = color_jitter(x, jitter, generator)
+    out["rgb"] = (x * 255).round().to(torch.uint8).permute(0, 2, 3, 1).reshape(b, n, h, w, 3)
+    return out

@@ -1,0 +1,141 @@
+"""``TrainConfig``: everything ``s2r train`` does, saved as ``config.yaml`` in the run directory.
+
+Sections: env, demos, policy, bc, ppo, eval. ``preset("quick")`` shrinks every budget so the
+whole pipeline runs in minutes; ``--set a.b=value`` overrides any field (s2r.config)."""
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+from typing import Any
+
+from s2r.config import apply_overrides
+from s2r.errors import S2RError
+
+
+@dataclass
+class EnvSection:
+    tasks: list[str] = field(default_factory=lambda: ["PickCube"])
+    robot: str = "panda"
+    cameras: str = "stereo"
+    rand: str = "L2"                     # randomisation level used for demos and PPO
+    image_size: list[int] = field(default_factory=lambda: [128, 128])
+    control_mode: str = "pd_ee_delta_pos"
+
+
+@dataclass
+class DemosSection:
+    episodes: int = 100                  # per task
+    workers: int = 2
+    seed: int = 0                        # demo seeds are seed .. seed+n (eval seeds are disjoint)
+    dir: str = ""                        # "" = <runs root>/demos/<task>-<robot>-<rig>-<rand>-<HxW> (shared)
+
+
+def _default_policy() -> dict[str, Any]:
+    from s2r.config import to_dict
+    from s2r.trainers.policies.chunk_vla.configuration import ChunkVLAConfig
+
+    d = to_dict(ChunkVLAConfig())
+    for k in ("cameras", "image_size", "proprio_dim", "action_dim", "privileged_dim"):
+        d.pop(k)  # filled from the dataset
+    return {"name": "chunk_vla", **d}
+
+
+@dataclass
+class BCSection:
+    steps: int = 6000
+    batch_size: int = 64
+    lr: float = 1e-3
+    weight_decay: float = 1e-4
+    warmup_steps: int = 200
+    ema_decay: float = 0.995             # evaluation/PPO start from the EMA weights
+    augment: bool = True
+    shift_px: int = 6                    # random shift (pad + crop) in pixels
+    color_jitter: float = 0.2            # brightness/contrast/saturation amplitude
+    ckpt_every: int = 500
+    log_every: int = 25
+    threads: int = 2
+
+
+@dataclass
+class PPOSection:
+    enabled: bool = True
+    total_frames: int = 12000
+    frames_per_batch: int = 400
+    workers: int = 2                     # collector worker processes (1 torch thread each)
+    epochs: int = 4
+    minibatch: int = 100
+    lr: float = 5e-5                     # actor (fine-tuning: small)
+    critic_lr: float = 1e-3
+    critic_warmup_batches: int = 2       # first batches train the critic only
+    gamma: float = 0.95
+    lmbda: float = 0.9
+    clip: float = 0.2
+    entropy_coef: float = 0.0
+    init_log_std: float = -2.0           # log std of the exploration noise, in normalised action units
+    bc_coef: float = 1.0                 # weight of ||actor - frozen imitation policy||², decays linearly
+    bc_decay_frames: int = 8000          # ... to 0 over this many frames
+    max_grad_norm: float = 0.5
+    freeze_encoder: bool = True          # fine-tune fusion + head only (CPU budget)
+    ckpt_every: int = 1                  # batches
+    threads: int = 2
+
+
+@dataclass
+class EvalSection:
+    levels: list[str] = field(default_factory=lambda: ["L0", "L1", "L2", "L3"])
+    episodes: int = 100                  # per level
+    seed_offset: int = 1_000_000         # held-out seeds: seed_offset + i, disjoint from demo seeds
+    workers: int = 2
+    execute_steps: int = 1               # actions executed per predicted chunk (receding horizon)
+    videos: int = 3                      # rollout mp4s per evaluated stage (at the training level)
+    stages: list[str] = field(default_factory=lambda: ["bc", "ppo"])
+
+
+@dataclass
+class TrainConfig:
+    env: EnvSection = field(default_factory=EnvSection)
+    demos: DemosSection = field(default_factory=DemosSection)
+    policy: dict[str, Any] = field(default_factory=_default_policy)
+    bc: BCSection = field(default_factory=BCSection)
+    ppo: PPOSection = field(default_factory=PPOSection)
+    eval: EvalSection = field(default_factory=EvalSection)
+    seed: int = 0
+    preset: str = "default"
+
+
+QUICK = [
+    "demos.episodes=6", "bc.steps=150", "bc.batch_size=16", "bc.warmup_steps=20", "bc.ckpt_every=50",
+    "bc.log_every=10", "ppo.total_frames=200", "ppo.frames_per_batch=100", "ppo.minibatch=50",
+    "ppo.epochs=2", "ppo.critic_warmup_batches=1", "ppo.bc_decay_frames=200",
+    "eval.episodes=4", "eval.videos=1",
+]
+PRESETS = {"default": [], "quick": QUICK}
+
+
+def make_config(preset: str = "default", overrides: list[str] | None = None, **env: Any) -> TrainConfig:
+    """Preset, then env fields (from CLI flags), then ``a.b=value`` overrides."""
+    if preset not in PRESETS:
+        from s2r.errors import unknown_name
+
+        raise unknown_name("preset", preset, PRESETS)
+    cfg = apply_overrides(TrainConfig(preset=preset), PRESETS[preset])
+    env_fields = {k: v for k, v in env.items() if v is not None}
+    if env_fields:
+        cfg = dataclasses.replace(cfg, env=dataclasses.replace(cfg.env, **env_fields))
+    cfg = apply_overrides(cfg, list(overrides or []))
+    if cfg.preset == "quick" and not any(o.startswith("eval.levels") for o in overrides or []):
+        cfg.eval.levels = [cfg.env.rand]
+    validate(cfg)
+    return cfg
+
+
+def validate(cfg: TrainConfig) -> None:
+    if not cfg.env.tasks:
+        raise S2RError("No task given: pass --env TASK (e.g. --env PickCube).")
+    for s in cfg.eval.stages:
+        if s not in ("bc", "ppo"):
+            raise S2RError(f"eval.stages: unknown stage {s!r}; accepted: bc, ppo.")
+    if cfg.ppo.frames_per_batch % cfg.ppo.minibatch:
+        raise S2RError("ppo.frames_per_batch must be a multiple of ppo.minibatch.")
+    if cfg.eval.execute_steps < 1 or cfg.eval.execute_steps > int(cfg.policy.get("chunk", 16)):
+        raise S2RError("eval.execute_steps must be between 1 and policy.chunk.")

@@ -1,0 +1,33 @@
+"""Configuration of the chunk_vla policy (sizes chosen for a 2-core CPU; see docs/training.md)."""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+
+@dataclass
+class ChunkVLAConfig:
+    # Filled from the dataset / env at build time.
+    cameras: list[str] = field(default_factory=lambda: ["left", "right"])
+    image_size: list[int] = field(default_factory=lambda: [128, 128])  # H, W of the rig
+    proprio_dim: int = 0
+    action_dim: int = 4
+    privileged_dim: int = 0          # >0 enables the privileged-state auxiliary head
+    lang_dim: int = 384              # MiniLM embedding
+    use_depth: bool = False          # depth as a 4th input channel (rigs with depth)
+
+    # Image encoder: shared conv stages (GroupNorm + GELU), each halving the resolution.
+    encoder_input: int = 96          # images are resized to this square size first
+    encoder_channels: list[int] = field(default_factory=lambda: [16, 32, 64, 64])
+    token_grid: int = 6              # tokens per camera = token_grid**2 (adaptive avg pool)
+
+    # Fusion + head.
+    d_model: int = 128
+    n_heads: int = 4
+    head: str = "regression"         # action-chunk head; pluggable (see modeling.HEADS)
+    head_layers: int = 2
+    chunk: int = 16                  # predicted actions per step
+    regression_loss: str = "l1"      # l1 | mse
+    dropout: float = 0.0
+
+    # Auxiliary losses: weight of each named term (a term runs only when its inputs exist).
+    aux_weights: dict[str, float] = field(default_factory=lambda: {"privileged": 0.1})

@@ -1,0 +1,231 @@
+"""chunk_vla: a compact vision-language-action policy.
+
+    rgb [B,N,H,W,3] (+depth) ─► shared ConvEncoder (FiLM by language) ─► N×G² tokens
+                                 + camera-id embedding + 2-D position + camera-parameter token
+    proprio [B,P] ─► token      lang [B,384] ─► token (and FiLM)
+    context tokens ─► chunk head (learned queries, self/cross-attention) ─► [B, chunk, A]
+
+Everything in ``predict_chunk`` is plain tensor ops on ``nn`` modules (no numpy, no TorchRL),
+so the export code can script/trace it. Spatial modules of later issues plug in as extra
+context tokens (``extra_tokens``), extra input channels (depth) or auxiliary heads (``AUX``).
+"""
+from __future__ import annotations
+
+import math
+from typing import Callable
+
+import torch
+import torch.nn as nn
+import torch.nn.functional as F
+from torch import Tensor
+
+from s2r.trainers.policies.chunk_vla.configuration import ChunkVLAConfig
+
+CAM_PARAM_DIM = 16  # fx/W, fy/H, cx/W, cy/H, R (9), t (3)
+
+
+def _groups(c: int) -> int:
+    return math.gcd(8, c)
+
+
+class ConvStage(nn.Module):
+    """conv3x3/2 → GN → GELU → conv3x3 → GN → (FiLM) → GELU."""
+
+    def __init__(self, c_in: int, c_out: int) -> None:
+        super().__init__()
+        self.down = nn.Conv2d(c_in, c_out, 3, stride=2, padding=1, bias=False)
+        self.n1 = nn.GroupNorm(_groups(c_out), c_out)
+        self.conv = nn.Conv2d(c_out, c_out, 3, padding=1, bias=False)
+        self.n2 = nn.GroupNorm(_groups(c_out), c_out)
+
+    def forward(self, x: Tensor, gamma: Tensor, beta: Tensor) -> Tensor:
+        x = F.gelu(self.n1(self.down(x)))
+        x = self.n2(self.conv(x))
+        return F.gelu(x * (1 + gamma[:, :, None, None]) + beta[:, :, None, None])
+
+
+class ConvEncoder(nn.Module):
+    """Shared per-camera image encoder: [M, C, S, S] → [M, G*G, d] tokens, FiLM-conditioned."""
+
+    def __init__(self, cfg: ChunkVLAConfig, in_ch: int) -> None:
+        super().__init__()
+        chans = [in_ch] + list(cfg.encoder_channels)
+        self.stages = nn.ModuleList(ConvStage(a, b) for a, b in zip(chans[:-1], chans[1:]))
+        self.film = nn.Linear(cfg.d_model, 2 * sum(cfg.encoder_channels))
+        nn.init.zeros_(self.film.weight)
+        nn.init.zeros_(self.film.bias)
+        self.grid = cfg.token_grid
+        self.proj = nn.Linear(chans[-1], cfg.d_model)
+        self.splits = [c for c in cfg.encoder_channels for _ in range(2)]
+
+    def forward(self, x: Tensor, cond: Tensor) -> Tensor:
+        film = torch.split(self.film(cond), self.splits, dim=-1)
+        for i, stage in enumerate(self.stages):
+            x = stage(x, film[2 * i], film[2 * i + 1])
+        x = F.adaptive_avg_pool2d(x, self.grid)
+        return self.proj(x.flatten(2).transpose(1, 2))
+
+
+def camera_params(intrinsic: Tensor, extrinsic: Tensor, image_hw: tuple[int, int]) -> Tensor:
+    """[B,N,3,3], [B,N,4,4] → [B,N,16] resolution-free camera features."""
+    h, w = float(image_hw[0]), float(image_hw[1])
+    k = torch.stack([intrinsic[..., 0, 0] / w, intrinsic[..., 1, 1] / h,
+                     intrinsic[..., 0, 2] / w, intrinsic[..., 1, 2] / h], dim=-1)
+    rot = extrinsic[..., :3, :3].flatten(-2)
+    t = extrinsic[..., :3, 3]
+    return torch.cat([k, rot, t], dim=-1)
+
+
+class RegressionHead(nn.Module):
+    """Learned chunk queries attend to the context (transformer decoder); L1/MSE to targets."""
+
+    def __init__(self, cfg: ChunkVLAConfig) -> None:
+        super().__init__()
+        self.queries = nn.Parameter(torch.randn(cfg.chunk, cfg.d_model) * 0.02)
+        layer = nn.TransformerDecoderLayer(cfg.d_model, cfg.n_heads, 4 * cfg.d_model, cfg.dropout,
+                                           activation="gelu", batch_first=True, norm_first=True)
+        self.decoder = nn.TransformerDecoder(layer, cfg.head_layers)
+        self.norm = nn.LayerNorm(cfg.d_model)
+        self.out = nn.Linear(cfg.d_model, cfg.action_dim)
+        self.mse = cfg.regression_loss == "mse"
+
+    def forward(self, ctx: Tensor) -> Tensor:
+        q = self.queries.unsqueeze(0).expand(ctx.shape[0], -1, -1)
+        return self.out(self.norm(self.decoder(q, ctx)))
+
+    def loss(self, ctx: Tensor, target: Tensor) -> Tensor:
+        pred = self.forward(ctx)
+        return F.mse_loss(pred, target) if self.mse else F.l1_loss(pred, target)
+
+
+# Action-chunk heads by name; a flow-matching head is added here as another class with
+# the same ``forward(ctx) -> [B,chunk,A]`` / ``loss(ctx, target) -> scalar`` pair.
+HEADS: dict[str, Callable[[ChunkVLAConfig], nn.Module]] = {"regression": RegressionHead}
+
+
+class PrivilegedAux(nn.Module):
+    """Auxiliary term: regress normalised simulator state (object/goal poses) from the fused
+    context; teaches the encoder where things are (used only in training)."""
+
+    needs = "privileged"
+
+    def __init__(self, cfg: ChunkVLAConfig) -> None:
+        super().__init__()
+        self.query = nn.Parameter(torch.randn(1, 1, cfg.d_model) * 0.02)
+        self.attn = nn.MultiheadAttention(cfg.d_model, cfg.n_heads, batch_first=True)
+        self.out = nn.Linear(cfg.d_model, cfg.privileged_dim)
+
+    def forward(self, ctx: Tensor, target: Tensor) -> Tensor:
+        pooled, _ = self.attn(self.query.expand(ctx.shape[0], -1, -1), ctx, ctx, need_weights=False)
+        return F.mse_loss(self.out(pooled[:, 0]), target)
+
+
+AUX: dict[str, Callable[[ChunkVLAConfig], nn.Module]] = {"privileged": PrivilegedAux}
+
+
+class ChunkVLA(nn.Module):
+    """See the module docstring. Batch: a flat dict of tensors (docs/architecture.md)."""
+
+    def __init__(self, config: ChunkVLAConfig) -> None:
+        super().__init__()
+        from s2r.errors import S2RError
+
+        self.config = cfg = config
+        if cfg.head not in HEADS:
+            from s2r.errors import unknown_name
+
+            raise unknown_name("chunk head", cfg.head, HEADS)
+        if cfg.proprio_dim <= 0 or cfg.action_dim <= 0:
+            raise S2RError("chunk_vla needs proprio_dim and action_dim > 0 (they come from the dataset).")
+        n_cam, d = len(cfg.cameras), cfg.d_model
+        self.use_depth = bool(cfg.use_depth)       # plain attributes: scriptable forward
+        self.encoder_input = int(cfg.encoder_input)
+        self.encoder = ConvEncoder(cfg, in_ch=4 if cfg.use_depth else 3)
+        self.pos = nn.Parameter(torch.randn(cfg.token_grid ** 2, d) * 0.02)
+        self.cam_id = nn.Parameter(torch.randn(n_cam, d) * 0.02)
+        self.cam_mlp = nn.Sequential(nn.Linear(CAM_PARAM_DIM, d), nn.GELU(), nn.Linear(d, d))
+        self.lang_proj = nn.Sequential(nn.Linear(cfg.lang_dim, d), nn.GELU(), nn.Linear(d, d))
+        self.proprio_proj = nn.Sequential(nn.Linear(cfg.proprio_dim, d), nn.GELU(), nn.Linear(d, d))
+        self.type_emb = nn.Parameter(torch.randn(4, d) * 0.02)  # image, camera, proprio, lang
+        self.head = HEADS[cfg.head](cfg)
+        self.aux = nn.ModuleDict({n: AUX[n](cfg) for n, w in cfg.aux_weights.items()
+                                  if w > 0 and n in AUX and (n != "privileged" or cfg.privileged_dim > 0)})
+        # Normalisers (set from dataset statistics with ``set_normalizer``).
+        self.register_buffer("action_mean", torch.zeros(cfg.action_dim))
+        self.register_buffer("action_std", torch.ones(cfg.action_dim))
+        self.register_buffer("proprio_mean", torch.zeros(cfg.proprio_dim))
+        self.register_buffer("proprio_std", torch.ones(cfg.proprio_dim))
+        self.register_buffer("privileged_mean", torch.zeros(max(cfg.privileged_dim, 1)))
+        self.register_buffer("privileged_std", torch.ones(max(cfg.privileged_dim, 1)))
+
+    # ------------------------------------------------------------------ normalisation
+    def set_normalizer(self, action: dict[str, Tensor], proprio: dict[str, Tensor],
+                       privileged: dict[str, Tensor] | None = None) -> None:
+        """Mean/std from dataset statistics (``DemoDataset.action_stats()`` etc.)."""
+        self.action_mean.copy_(action["mean"])
+        self.action_std.copy_(action["std"].clamp_min(1e-3))
+        self.proprio_mean.copy_(proprio["mean"])
+        self.proprio_std.copy_(proprio["std"].clamp_min(1e-3))
+        if privileged is not None and self.config.privileged_dim > 0:
+            self.privileged_mean.copy_(privileged["mean"])
+            self.privileged_std.copy_(privileged["std"].clamp_min(1e-3))
+
+    def normalize_action(self, a: Tensor) -> Tensor:
+        return (a - self.action_mean) / self.action_std
+
+    def unnormalize_action(self, a: Tensor) -> Tensor:
+        return a * self.action_std + self.action_mean
+
+    # ------------------------------------------------------------------ encoding
+    def _images(self, rgb: Tensor, depth: Tensor | None) -> Tensor:
+        """uint8 [B,N,H,W,3] (+ depth) → float [B*N, C, S, S]."""
+        b, n, h, w, _ = rgb.shape
+        x = rgb.reshape(b * n, h, w, 3).permute(0, 3, 1, 2).float() / 255.0
+        x = (x - 0.5) / 0.25
+        if self.use_depth and depth is not None:
+            dep = depth.reshape(b * n, h, w, 1).permute(0, 3, 1, 2).float()
+            x = torch.cat([x, dep.clamp(0.0, 2.0) - 1.0], dim=1)
+        s = self.encoder_input
+        if h != s or w != s:
+            x = F.interpolate(x, size=(s, s), mode="bilinear", align_corners=False, antialias=True)
+        return x
+
+    def encode(self, batch: dict[str, Tensor]) -> Tensor:
+        """Context tokens [B, T, d] for the head (and auxiliary terms)."""
+        rgb = batch["rgb"]
+        b, n = rgb.shape[0], rgb.shape[1]
+        lang = self.lang_proj(batch["lang"].float())
+        prop = self.proprio_proj((batch["proprio"].float() - self.proprio_mean) / self.proprio_std)
+        cond = lang + prop
+        img = self._images(rgb, batch.get("depth"))
+        tok = self.encoder(img, cond.repeat_interleave(n, dim=0))            # [B*N, G², d]
+        tok = tok.reshape(b, n, -1, tok.shape[-1])
+        cam = self.cam_mlp(camera_params(batch["intrinsic"].float(), batch["extrinsic"].float(),
+                                         (rgb.shape[2], rgb.shape[3])))      # [B, N, d]
+        cam = cam + self.cam_id.unsqueeze(0)
+        tok = tok + self.pos[None, None] + cam.unsqueeze(2) + self.type_emb[0]
+        ctx = [tok.flatten(1, 2), cam + self.type_emb[1],
+               (prop + self.type_emb[2]).unsqueeze(1), (lang + self.type_emb[3]).unsqueeze(1)]
+        return torch.cat(ctx, dim=1)
+
+    # ------------------------------------------------------------------ public API
+    def predict_chunk(self, batch: dict[str, Tensor]) -> Tensor:
+        """Normalised action chunk [B, chunk, A]."""
+        return self.head(self.encode(batch))
+
+    def act_chunk(self, batch: dict[str, Tensor]) -> Tensor:
+        """Action chunk [B, chunk, A] in env units."""
+        return self.unnormalize_action(self.predict_chunk(batch))
+
+    def loss(self, batch: dict[str, Tensor]) -> dict[str, Tensor]:
+        """``batch["action"]``: env-unit chunk targets [B, chunk, A]. Returns "loss" + named terms."""
+        ctx = self.encode(batch)
+        out = {"action": self.head.loss(ctx, self.normalize_action(batch["action"].float()))}
+        total = out["action"]
+        for name, mod in self.aux.items():
+            if name == "privileged" and "privileged" in batch:
+                target = (batch["privileged"].float() - self.privileged_mean) / self.privileged_std
+                out[name] = mod(ctx, target)
+                total = total + self.config.aux_weights[name] * out[name]
+        out["loss"] = total
+        return out
