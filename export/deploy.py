@@ -1,0 +1,143 @@
+"""The deploy module: one deterministic ``nn.Module`` that takes what the robot's sensors give
+and returns actions in robot units, with every pre/post-processing step inside it.
+
+    forward(rgb uint8 [B,N,H,W,3] at the camera resolution, proprio [B,P] raw,
+            instruction int64 [B] (index into the baked table), intrinsic [B,N,3,3], extrinsic [B,N,4,4])
+      -> actions [B, n_execute, A] in env/robot units, clamped to the action bounds
+
+Pre: resize each camera image to the policy's training resolution (and scale K to match).
+Policy: ``predict_chunk`` (normalises images and proprio itself, returns normalised actions).
+Post: un-normalise (mean/std buffers), keep the first ``n_execute`` actions of the chunk, clamp.
+Wraps ANY module implementing ``predict_chunk(batch) -> [B, chunk, A]`` (docs/architecture.md).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any, List, Sequence
+
+import torch
+import torch.nn as nn
+import torch.nn.functional as F
+from torch import Tensor
+
+
+class PolicyCore(nn.Module):
+    """Positional-argument adapter around ``predict_chunk`` so the policy can be scripted or
+    traced (both need tensors in, tensors out)."""
+
+    def __init__(self, policy: nn.Module) -> None:
+        super().__init__()
+        self.policy = policy
+
+    def forward(self, rgb: Tensor, proprio: Tensor, lang: Tensor, intrinsic: Tensor, extrinsic: Tensor) -> Tensor:
+        batch = {"rgb": rgb, "proprio": proprio, "lang": lang, "intrinsic": intrinsic, "extrinsic": extrinsic}
+        return self.policy.predict_chunk(batch)
+
+
+@dataclass
+class DeploySpec:
+    """Everything the deploy module and its JSON sidecar need to know (all plain data)."""
+
+    cameras: list[str]
+    camera_hw: list[int]                 # H, W the robot's cameras deliver
+    policy_hw: list[int]                 # H, W the policy was trained on
+    proprio_dim: int
+    action_dim: int
+    chunk: int
+    n_execute: int
+    action_low: list[float]
+    action_high: list[float]
+    instructions: list[str]
+    control_mode: str = "pd_ee_delta_pos"
+    action_units: list[str] = field(default_factory=list)
+    extra: dict[str, Any] = field(default_factory=dict)
+
+
+class DeployPolicy(nn.Module):
+    """See the module docstring. ``instruction_index(name)`` selects a baked instruction by text."""
+
+    def __init__(self, core: nn.Module, spec: DeploySpec, lang_table: Tensor, action_mean: Tensor,
+                 action_std: Tensor) -> None:
+        super().__init__()
+        self.core = core
+        self.cam_h, self.cam_w = int(spec.camera_hw[0]), int(spec.camera_hw[1])
+        self.pol_h, self.pol_w = int(spec.policy_hw[0]), int(spec.policy_hw[1])
+        self.n_cam = len(spec.cameras)
+        self.proprio_dim = int(spec.proprio_dim)
+        self.n_execute = int(spec.n_execute)
+        self.resize = (self.cam_h, self.cam_w) != (self.pol_h, self.pol_w)
+        self.instructions: List[str] = list(spec.instructions)
+        self.register_buffer("lang_table", lang_table.detach().float().clone())
+        self.register_buffer("action_mean", action_mean.detach().float().clone())
+        self.register_buffer("action_std", action_std.detach().float().clone())
+        self.register_buffer("action_low", torch.tensor(spec.action_low, dtype=torch.float32))
+        self.register_buffer("action_high", torch.tensor(spec.action_high, dtype=torch.float32))
+        sx, sy = self.pol_w / self.cam_w, self.pol_h / self.cam_h
+        self.register_buffer("k_scale", torch.tensor([[sx, sx, sx], [sy, sy, sy], [1.0, 1.0, 1.0]]))
+
+    @torch.jit.export
+    def instruction_index(self, name: str) -> int:
+        """Index of a baked instruction (exact text); -1 if it was not baked in."""
+        for i, s in enumerate(self.instructions):
+            if s == name:
+                return i
+        return -1
+
+    def _resize(self, rgb: Tensor, intrinsic: Tensor) -> tuple[Tensor, Tensor]:
+        b, n = rgb.shape[0], rgb.shape[1]
+        x = rgb.reshape(b * n, self.cam_h, self.cam_w, 3).permute(0, 3, 1, 2).float()
+        x = F.interpolate(x, size=(self.pol_h, self.pol_w), mode="bilinear", align_corners=False,
+                          antialias=True)
+        # Kept as float 0..255 (policies call .float()): rounding back to uint8 would turn
+        # 1e-7 runtime differences into whole grey levels and break artifact parity.
+        x = x.clamp(0.0, 255.0).permute(0, 2, 3, 1)
+        return x.reshape(b, n, self.pol_h, self.pol_w, 3), intrinsic * self.k_scale
+
+    def forward(self, rgb: Tensor, proprio: Tensor, instruction: Tensor, intrinsic: Tensor,
+                extrinsic: Tensor) -> Tensor:
+        torch._assert(rgb.dim() == 5, "rgb must be uint8 [B, N, H, W, 3]")
+        torch._assert(rgb.shape[1] == self.n_cam, "rgb has the wrong number of cameras")
+        torch._assert(rgb.shape[2] == self.cam_h, "rgb height differs from the sidecar's camera height")
+        torch._assert(rgb.shape[3] == self.cam_w, "rgb width differs from the sidecar's camera width")
+        torch._assert(proprio.shape[-1] == self.proprio_dim, "proprio has the wrong size")
+        if self.resize:
+            rgb, intrinsic = self._resize(rgb, intrinsic)
+        lang = self.lang_table.index_select(0, instruction.reshape(-1).long())
+        chunk = self.core(rgb, proprio.float(), lang, intrinsic.float(), extrinsic.float())
+        act = chunk[:, : self.n_execute] * self.action_std + self.action_mean
+        return torch.maximum(torch.minimum(act, self.action_high), self.action_low)
+
+
+def policy_stats(policy: nn.Module, action_dim: int) -> tuple[Tensor, Tensor]:
+    """The policy's action mean/std buffers (identity if it has none)."""
+    mean = getattr(policy, "action_mean", None)
+    std = getattr(policy, "action_std", None)
+    mean = torch.zeros(action_dim) if mean is None else mean
+    std = torch.ones(action_dim) if std is None else std
+    return mean, std
+
+
+def build_deploy(policy: nn.Module, spec: DeploySpec, lang_table: Tensor) -> DeployPolicy:
+    """Eager deploy module (the reference every exported artifact is checked against)."""
+    policy = policy.eval()
+    mean, std = policy_stats(policy, spec.action_dim)
+    if lang_table.shape[0] != len(spec.instructions):
+        raise ValueError("lang_table rows must match spec.instructions")
+    return DeployPolicy(PolicyCore(policy), spec, lang_table, mean, std).eval()
+
+
+def example_inputs(spec: DeploySpec, batch: int = 1, seed: int = 0) -> tuple[Tensor, ...]:
+    """Deterministic example inputs shaped like the robot's (used for tracing and parity)."""
+    g = torch.Generator().manual_seed(seed)
+    n, (h, w) = len(spec.cameras), spec.camera_hw
+    rgb = torch.randint(0, 256, (batch, n, h, w, 3), generator=g, dtype=torch.uint8)
+    proprio = torch.randn(batch, spec.proprio_dim, generator=g)
+    instr = torch.randint(0, max(len(spec.instructions), 1), (batch,), generator=g)
+    K = torch.tensor([[w * 0.8, 0.0, w / 2], [0.0, w * 0.8, h / 2], [0.0, 0.0, 1.0]])
+    intrinsic = K.expand(batch, n, 3, 3).clone()
+    extrinsic = torch.eye(4).expand(batch, n, 4, 4).clone()
+    extrinsic[..., :3, 3] = torch.randn(batch, n, 3, generator=g) * 0.1
+    return rgb, proprio, instr, intrinsic, extrinsic
+
+
+INPUT_NAMES: Sequence[str] = ("rgb", "proprio", "instruction", "intrinsic", "extrinsic")
