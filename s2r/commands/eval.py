@@ -1,0 +1,55 @@
+from __future__ import annotations
+
+ORDER = 31
+
+import argparse
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("eval", help="evaluate a trained run on held-out seeds",
+                       description="Closed-loop evaluation of a run's policy (after PPO if it ran, else "
+                       "after imitation) on held-out seeds; prints and saves the success table "
+                       "(eval.md / eval.csv in the run directory).")
+    p.add_argument("run", help="run directory made by `s2r train`")
+    p.add_argument("--rand", action="append", metavar="LEVEL",
+                   help="level(s) to evaluate (repeatable; default: the run's eval.levels)")
+    p.add_argument("-n", "--episodes", type=int, default=None, help="episodes per level (default 100)")
+    p.add_argument("--stage", default="best", choices=["best", "bc", "ppo"], help="which policy")
+    p.add_argument("--execute", type=int, default=None, help="actions executed per predicted chunk")
+    p.add_argument("--no-progress", action="store_true")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from s2r.errors import S2RError
+    from s2r.trainers.metrics import MetricsLogger
+    from s2r.trainers.run import load_run_config, stage_eval
+
+    run_dir = Path(args.run)
+    cfg = load_run_config(run_dir)
+    if args.rand:
+        from s2r.domain_rand import LEVELS
+
+        for lv in args.rand:
+            LEVELS.get(lv)
+    if args.episodes is not None and args.episodes < 1:
+        raise S2RError("-n must be at least 1.")
+    stage = args.stage
+    if stage == "best":
+        stage = "ppo" if (run_dir / "checkpoints" / "ppo.pt").is_file() else "bc"
+    if not (run_dir / "checkpoints" / f"{stage}.pt").is_file():
+        raise S2RError(f"Run {str(run_dir)!r} has no checkpoints/{stage}.pt yet; finish it with "
+                       f"`s2r train --resume {run_dir}`.")
+    if args.execute is not None:
+        cfg.eval.execute_steps = args.execute
+    tag = stage if args.execute is None else f"{stage}-exec{args.execute}"
+    logger = MetricsLogger(run_dir)
+    try:
+        stage_eval(cfg, run_dir, stage, logger, not args.no_progress, levels=args.rand,
+                   episodes=args.episodes or cfg.eval.episodes, tag=tag)
+    finally:
+        logger.close()
+    print((run_dir / "eval.md").read_text())
+    return 0

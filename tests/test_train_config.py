@@ -1,0 +1,36 @@
+"""TrainConfig: presets, CLI-style overrides, YAML round trip, errors."""
+from __future__ import annotations
+
+import pytest
+
+from s2r.config import load, save
+from s2r.errors import S2RError
+from s2r.trainers.config import TrainConfig, make_config
+
+
+def test_defaults_match_the_issue():
+    cfg = make_config()
+    assert cfg.env.tasks == ["PickCube"] and cfg.env.robot == "panda" and cfg.env.cameras == "stereo"
+    assert cfg.eval.levels == ["L0", "L1", "L2", "L3"] and cfg.eval.episodes >= 100
+    assert cfg.policy["name"] == "chunk_vla"
+
+
+def test_quick_preset_and_overrides_and_round_trip(tmp_path):
+    cfg = make_config("quick", ["bc.steps=7", "policy.chunk=8", "env.tasks=[PickCube,PushCube]"], rand="L1")
+    assert cfg.bc.steps == 7 and cfg.policy["chunk"] == 8 and cfg.env.rand == "L1"
+    assert cfg.env.tasks == ["PickCube", "PushCube"]
+    assert cfg.eval.levels == ["L1"]           # quick evaluates the training level only
+    assert cfg.demos.episodes < make_config().demos.episodes
+    save(cfg, tmp_path / "config.yaml")
+    assert load(TrainConfig, tmp_path / "config.yaml") == cfg
+
+
+def test_bad_overrides_are_user_errors():
+    with pytest.raises(S2RError, match="no key"):
+        make_config("default", ["bc.stepz=3"])
+    with pytest.raises(S2RError, match="int"):
+        make_config("default", ["bc.steps=many"])
+    with pytest.raises(S2RError, match="preset"):
+        make_config("fast")
+    with pytest.raises(S2RError, match="execute_steps"):
+        make_config("default", ["eval.execute_steps=99"])

@@ -1,0 +1,195 @@
+"""Closed-loop evaluation in simulation: held-out seeds, receding-horizon chunk execution,
+success_once / success_at_end per task and randomisation level, a few rollout mp4s.
+
+Work is split into (task, level, seeds) jobs over worker processes (spawned, one torch thread
+each); a worker builds one env per (task, level) and keeps it for all its seeds."""
+from __future__ import annotations
+
+import concurrent.futures as cf
+import multiprocessing as mp
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Callable
+
+import numpy as np
+import torch
+
+
+@dataclass
+class EvalJob:
+    task: str
+    level: str
+    seeds: list[int]
+    video_seeds: list[int]
+    env: dict[str, Any]              # robot, cameras, image_size, control_mode
+    policy_name: str
+    policy_config: dict[str, Any]
+    policy_state: dict[str, torch.Tensor]
+    execute_steps: int
+    video_dir: str
+    tag: str
+
+
+def _instruction_lang(text: str) -> torch.Tensor:
+    from s2r.language import embed_instructions
+
+    return embed_instructions([text])[0]
+
+
+@torch.no_grad()
+def run_episode(env, policy, seed: int, execute_steps: int, record: bool = False,
+                lang_fn: Callable[[str], torch.Tensor] = _instruction_lang) -> dict[str, Any]:
+    """One episode to the env's time limit (terminations on success are ignored, so
+    success_at_end is the state at the last step)."""
+    from s2r.trainers.batching import obs_to_batch
+
+    cfg = policy.config
+    obs, info = env.reset(seed=seed)
+    lang = lang_fn(info["instruction"])
+    queue: list[np.ndarray] = []
+    success_once, success, steps, ret = False, False, 0, 0.0
+    frames = [_frame(obs, cfg.cameras)] if record else []
+    while True:
+        if not queue:
+            batch = obs_to_batch(obs, cfg.cameras, lang, depth=cfg.use_depth, unbatched=True)
+            chunk = policy.act_chunk(batch)[0, :execute_steps].numpy()
+            queue = list(chunk)
+        obs, reward, terminated, truncated, info = env.step(queue.pop(0))
+        steps += 1
+        ret += float(reward)
+        success = bool(info["success"])
+        success_once |= success
+        if record:
+            frames.append(_frame(obs, cfg.cameras))
+        if truncated:
+            break
+    return {"seed": seed, "success_once": success_once, "success_at_end": success, "steps": steps,
+            "return": ret, "instruction": info["instruction"], "frames": frames}
+
+
+def _frame(obs: dict, cameras: list[str]) -> np.ndarray:
+    return np.concatenate([obs["cameras"][c]["rgb"] for c in cameras], axis=1)
+
+
+def write_mp4(frames: list[np.ndarray], path: Path, fps: int = 20) -> None:
+    import imageio.v2 as imageio
+
+    from s2r.io import atomic_path
+
+    with atomic_path(path) as tmp:
+        with imageio.get_writer(str(tmp), format="FFMPEG", fps=fps, codec="libx264",
+                                macro_block_size=1) as w:
+            for f in frames:
+                w.append_data(f)
+
+
+def _run_job(job: EvalJob) -> list[dict[str, Any]]:
+    torch.set_num_threads(1)
+    from s2r.envs import make_env
+    from s2r.trainers.policies import build_policy
+
+    policy = build_policy(job.policy_name, job.policy_config)
+    policy.load_state_dict(job.policy_state)
+    policy.eval()
+    env = make_env(job.task, job.env["robot"], job.env["cameras"], job.level,
+                   image_size=tuple(job.env["image_size"]), control_mode=job.env["control_mode"])
+    out = []
+    try:
+        for s in job.seeds:
+            record = s in job.video_seeds
+            r = run_episode(env, policy, s, job.execute_steps, record=record)
+            frames = r.pop("frames")
+            if record and frames:
+                ok = "success" if r["success_once"] else "fail"
+                write_mp4(frames, Path(job.video_dir) / f"{job.tag}-{job.task}-{job.level}-seed{s}-{ok}.mp4")
+            out.append({"task": job.task, "level": job.level, **r})
+    finally:
+        env.close()
+    return out
+
+
+def eval_seeds(n: int, offset: int) -> list[int]:
+    """Held-out seeds: demos use small seeds (seed .. seed+attempts), evaluation starts at offset."""
+    return [offset + i for i in range(n)]
+
+
+def evaluate_policy(policy: torch.nn.Module, policy_name: str, *, tasks: list[str], levels: list[str],
+                    episodes: int, env: dict[str, Any], seed_offset: int, workers: int,
+                    execute_steps: int, video_dir: Path, videos: int, video_level: str, tag: str,
+                    progress: bool = True,
+                    on_level_done: Callable[[str, str, list[dict]], None] | None = None,
+                    skip: set[tuple[str, str]] = frozenset()) -> list[dict[str, Any]]:
+    """Per-episode results for every (task, level) not in ``skip``. Each finished (task, level)
+    is passed to ``on_level_done`` (the run saves it, so a killed evaluation resumes there)."""
+    from s2r.config import to_dict
+    from tqdm import tqdm
+
+    seeds = eval_seeds(episodes, seed_offset)
+    state = {k: v.detach().cpu().clone() for k, v in policy.state_dict().items()}
+    pcfg = to_dict(policy.config)
+    n_split = max(1, workers)
+    jobs = []
+    for task in tasks:
+        for level in levels:
+            if (task, level) in skip:
+                continue
+            vids = seeds[:videos] if level == video_level else []
+            for w in range(n_split):
+                part = seeds[w::n_split]
+                if part:
+                    jobs.append(EvalJob(task, level, part, [s for s in vids if s in part], env, policy_name,
+                                        pcfg, state, execute_steps, str(video_dir), tag))
+    results: list[dict[str, Any]] = []
+    pending: dict[tuple[str, str], list[dict]] = {}
+    remaining = {(j.task, j.level): 0 for j in jobs}
+    for j in jobs:
+        remaining[(j.task, j.level)] += 1
+    bar = tqdm(total=sum(len(j.seeds) for j in jobs), desc=f"eval {tag}", unit="ep",
+               disable=not progress, dynamic_ncols=True)
+    ctx = mp.get_context("spawn")
+    with cf.ProcessPoolExecutor(max_workers=n_split, mp_context=ctx) as pool:
+        futs = {pool.submit(_run_job, j): j for j in jobs}
+        for fut in cf.as_completed(futs):
+            j = futs[fut]
+            res = fut.result()
+            bar.update(len(res))
+            key = (j.task, j.level)
+            pending.setdefault(key, []).extend(res)
+            remaining[key] -= 1
+            if remaining[key] == 0:
+                done = sorted(pending.pop(key), key=lambda r: r["seed"])
+                results.extend(done)
+                so = np.mean([r["success_once"] for r in done])
+                bar.set_postfix_str(f"{j.task}/{j.level} success_once {so:.0%}")
+                if on_level_done is not None:
+                    on_level_done(j.task, j.level, done)
+    bar.close()
+    return results
+
+
+def summarize(results: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """One row per (stage, task, level): episodes, success_once, success_at_end, mean return."""
+    rows: dict[tuple, list] = {}
+    for r in results:
+        rows.setdefault((r.get("stage", ""), r["task"], r["level"]), []).append(r)
+    out = []
+    for (stage, task, level), rs in sorted(rows.items()):
+        out.append({"stage": stage, "task": task, "level": level, "episodes": len(rs),
+                    "success_once": float(np.mean([r["success_once"] for r in rs])),
+                    "success_at_end": float(np.mean([r["success_at_end"] for r in rs])),
+                    "return": float(np.mean([r["return"] for r in rs]))})
+    return out
+
+
+def table_markdown(rows: list[dict[str, Any]]) -> str:
+    lines = ["| stage | task | level | episodes | success_once | success_at_end | mean return |",
+             "|---|---|---|---|---|---|---|"]
+    for r in rows:
+        lines.append(f"| {r['stage']} | {r['task']} | {r['level']} | {r['episodes']} | "
+                     f"{r['success_once']:.1%} | {r['success_at_end']:.1%} | {r['return']:.2f} |")
+    return "\n".join(lines) + "\n"
+
+
+def table_csv(rows: list[dict[str, Any]]) -> str:
+    keys = ["stage", "task", "level", "episodes", "success_once", "success_at_end", "return"]
+    return "\n".join([",".join(keys)] + [",".join(str(r[k]) for k in keys) for r in rows]) + "\n"

@@ -1,0 +1,249 @@
+"""PPO fine-tuning of an imitation policy with TorchRL.
+
+* Collection: ``MultiSyncCollector`` over worker processes (one torch thread each), each running
+  the TorchRL env of the task plus a ``UnaryTransform`` that adds the instruction embedding.
+* Actor: ``ProbabilisticActor`` whose Normal mean is the first action of the policy's predicted
+  chunk (env units) and whose std is a learned per-dimension parameter (normalised units).
+* Critic: ``ValueOperator`` on privileged simulator state + proprio (the critic is never deployed).
+* Loss: ``ClipPPOLoss`` + ``GAE``, plus ``bc_coef * ||mean - mean_imitation||²`` (normalised
+  action units) toward the frozen imitation policy, decaying linearly to 0 over ``bc_decay_frames``.
+* Success terminates episodes; for the value target it is treated like a time limit (bootstrap),
+  so the agent is not taught that reaching success loses future reward.
+"""
+from __future__ import annotations
+
+import copy
+import functools
+import time
+from pathlib import Path
+from typing import Any, Callable
+
+import torch
+import torch.nn as nn
+from tensordict import TensorDict
+from tensordict.nn import TensorDictModule
+from torch import Tensor
+
+from s2r.io import load_torch, save_torch_atomic
+
+
+class LangLookup:
+    """instruction_id → MiniLM embedding row (picklable, for ``UnaryTransform``)."""
+
+    def __init__(self, table: Tensor) -> None:
+        self.table = table.float().clone()
+
+    def __call__(self, ids: Tensor) -> Tensor:
+        return self.table[ids.long().clamp(0, self.table.shape[0] - 1)]
+
+
+def instruction_table(task: str) -> Tensor:
+    from s2r.envs import TASKS
+    from s2r.language import embed_instructions
+
+    return embed_instructions(list(TASKS.get(task).INSTRUCTIONS))
+
+
+def make_ppo_env(task: str, env_kwargs: dict[str, Any], rand: str, lang_table: Tensor):
+    """One worker's env: the task's TorchRL env + the instruction embedding under ``lang``."""
+    torch.set_num_threads(1)
+    from torchrl.envs.transforms import UnaryTransform
+
+    from s2r.envs.torchrl_env import make_torchrl_env
+
+    env = make_torchrl_env(task, env_kwargs["robot"], env_kwargs["cameras"], rand,
+                           image_size=tuple(env_kwargs["image_size"]),
+                           control_mode=env_kwargs["control_mode"])
+    return env.append_transform(UnaryTransform(in_keys=["instruction_id"], out_keys=["lang"],
+                                               fn=LangLookup(lang_table)))
+
+
+def obs_keys(cameras: list[str], depth: bool) -> list:
+    keys = []
+    for c in cameras:
+        keys += [("cameras", c, "rgb"), ("cameras", c, "intrinsic"), ("cameras", c, "extrinsic")]
+        if depth:
+            keys.append(("cameras", c, "depth"))
+    return keys + ["proprio", "lang"]
+
+
+class ChunkActorMean(nn.Module):
+    """Flat obs tensors → (loc, scale) in env units, plus ``loc_norm`` (normalised units)."""
+
+    def __init__(self, policy: nn.Module, init_log_std: float) -> None:
+        super().__init__()
+        self.policy = policy
+        cfg = policy.config
+        self.cameras, self.depth = list(cfg.cameras), bool(cfg.use_depth)
+        self.log_std = nn.Parameter(torch.full((cfg.action_dim,), float(init_log_std)))
+
+    def batch_from(self, tensors: tuple[Tensor, ...]) -> tuple[dict[str, Tensor], bool]:
+        per_cam = 4 if self.depth else 3
+        unbatched = tensors[-2].dim() == 1
+        t = [x.unsqueeze(0) for x in tensors] if unbatched else list(tensors)
+        lead = t[-2].shape[:-1]
+        t = [x.reshape(-1, *x.shape[len(lead):]) for x in t]
+        b: dict[str, Tensor] = {}
+        names = ["rgb", "intrinsic", "extrinsic"] + (["depth"] if self.depth else [])
+        for j, name in enumerate(names):
+            b[name] = torch.stack([t[i * per_cam + j] for i in range(len(self.cameras))], dim=1)
+        b["proprio"], b["lang"] = t[-2].float(), t[-1].float()
+        b["intrinsic"], b["extrinsic"] = b["intrinsic"].float(), b["extrinsic"].float()
+        return b, unbatched
+
+    def forward(self, *tensors: Tensor) -> tuple[Tensor, Tensor, Tensor]:
+        b, unbatched = self.batch_from(tensors)
+        lead = tensors[-2].shape[:-1]
+        loc_norm = self.policy.predict_chunk(b)[:, 0]
+        loc = self.policy.unnormalize_action(loc_norm)
+        scale = (self.log_std.exp() * self.policy.action_std).expand_as(loc)
+        out = [loc_norm, loc, scale]
+        if unbatched:
+            return tuple(x[0] for x in out)
+        return tuple(x.reshape(*lead, x.shape[-1]) for x in out)
+
+
+def make_actor(policy: nn.Module, init_log_std: float):
+    """(ProbabilisticActor, its mean TensorDictModule)."""
+    from torchrl.modules import IndependentNormal, ProbabilisticActor
+
+    cfg = policy.config
+    module = TensorDictModule(ChunkActorMean(policy, init_log_std), in_keys=obs_keys(cfg.cameras, cfg.use_depth),
+                              out_keys=["loc_norm", "loc", "scale"])
+    actor = ProbabilisticActor(module, in_keys=["loc", "scale"], distribution_class=IndependentNormal,
+                               return_log_prob=True)
+    return actor, module
+
+
+def make_critic(in_dim: int, hidden: int = 256):
+    from torchrl.modules import MLP, ValueOperator
+
+    mlp = MLP(in_features=in_dim, out_features=1, num_cells=[hidden, hidden], activation_class=nn.Tanh)
+    return ValueOperator(mlp, in_keys=["privileged", "proprio"])
+
+
+def bc_weight(cfg, frames: int) -> float:
+    if cfg.bc_decay_frames <= 0:
+        return cfg.bc_coef
+    return cfg.bc_coef * max(0.0, 1.0 - frames / cfg.bc_decay_frames)
+
+
+def train_ppo(policy: nn.Module, cfg, env_cfg: dict[str, Any], tasks: list[str], rand: str,
+              ckpt_path: Path, *, privileged_dim: int, log: Callable[[int, dict[str, float]], None],
+              progress: bool = True) -> nn.Module:
+    """Fine-tune ``policy`` (in place) with PPO; resumes from ``ckpt_path``. Returns the policy."""
+    from torchrl.collectors import MultiSyncCollector
+    from torchrl.objectives import ClipPPOLoss
+    from torchrl.objectives.value import GAE
+    from tqdm import tqdm
+
+    torch.set_num_threads(cfg.threads)
+    reference = copy.deepcopy(policy).eval()
+    for p in reference.parameters():
+        p.requires_grad_(False)
+    if cfg.freeze_encoder:
+        for p in policy.encoder.parameters():
+            p.requires_grad_(False)
+    actor, actor_mean = make_actor(policy, cfg.init_log_std)
+    critic = make_critic(privileged_dim + policy.config.proprio_dim)
+    loss_mod = ClipPPOLoss(actor, critic, clip_epsilon=cfg.clip, entropy_bonus=cfg.entropy_coef > 0,
+                           entropy_coeff=cfg.entropy_coef or None, critic_coeff=1.0,
+                           loss_critic_type="smooth_l1", normalize_advantage=True)
+    gae = GAE(gamma=cfg.gamma, lmbda=cfg.lmbda, value_network=critic, average_gae=False)
+    actor_params = [p for p in actor.parameters() if p.requires_grad]
+    opt = torch.optim.AdamW([{"params": actor_params, "lr": cfg.lr},
+                             {"params": list(critic.parameters()), "lr": cfg.critic_lr}], weight_decay=0.0)
+    frames, batches = 0, 0
+    if ckpt_path.is_file():
+        ck = load_torch(ckpt_path)
+        actor.load_state_dict(ck["actor"])
+        critic.load_state_dict(ck["critic"])
+        opt.load_state_dict(ck["optimizer"])
+        frames, batches = int(ck["frames"]), int(ck["batches"])
+    if frames >= cfg.total_frames:
+        return policy
+
+    tables = {t: instruction_table(t) for t in tasks}
+    env_fns = [functools.partial(make_ppo_env, tasks[i % len(tasks)], env_cfg, rand, tables[tasks[i % len(tasks)]])
+               for i in range(cfg.workers)]
+    remaining = cfg.total_frames - frames
+    collector = MultiSyncCollector(env_fns, policy=actor, frames_per_batch=cfg.frames_per_batch,
+                                   total_frames=remaining, num_sub_threads=1, num_threads=cfg.threads,
+                                   cat_results="stack")
+    bar = tqdm(total=cfg.total_frames, initial=frames, desc="ppo", unit="frame", disable=not progress,
+               dynamic_ncols=True)
+    t_collect = time.time()
+    try:
+        for data in collector:
+            collect_s = time.time() - t_collect
+            n = data.numel()
+            frames += n
+            batches += 1
+            stats = _update(data, actor_mean, critic, reference, loss_mod, gae, opt, cfg,
+                            critic_only=batches <= cfg.critic_warmup_batches, bc_w=bc_weight(cfg, frames - n))
+            stats["env_steps_per_s"] = n / max(collect_s, 1e-9)
+            collector.update_policy_weights_()
+            log(frames, stats)
+            bar.update(n)
+            bar.set_postfix(reward=f"{stats['reward_mean']:.3f}", success=f"{stats['success_rate']:.2f}",
+                            fps=f"{stats['env_steps_per_s']:.1f}")
+            if batches % cfg.ckpt_every == 0 or frames >= cfg.total_frames:
+                save_torch_atomic({"stage": "ppo", "frames": frames, "batches": batches,
+                                   "actor": actor.state_dict(), "critic": critic.state_dict(),
+                                   "optimizer": opt.state_dict()}, ckpt_path)
+            t_collect = time.time()
+    finally:
+        bar.close()
+        collector.shutdown()
+    for p in policy.parameters():
+        p.requires_grad_(True)
+    return policy
+
+
+def _update(data: TensorDict, actor_mean, critic, reference, loss_mod, gae, opt, cfg, *, critic_only: bool,
+            bc_w: float) -> dict[str, float]:
+    t0 = time.time()
+    data = data.clone()
+    success = data.get(("next", "success")).float().reshape(-1)
+    done = data.get(("next", "done")).reshape(-1)
+    reward = data.get(("next", "reward")).reshape(-1)
+    # Success ends an episode but is not a failure state: bootstrap through it.
+    data.set(("next", "terminated"), torch.zeros_like(data.get(("next", "terminated"))))
+    with torch.no_grad():
+        gae(data)
+        flat = data.reshape(-1)
+        keys = obs_keys(reference.config.cameras, reference.config.use_depth)
+        ref_mod = ChunkActorMean(reference, 0.0)
+        ref = [ref_mod(*[flat.get(k)[i:i + 100] for k in keys])[0] for i in range(0, flat.numel(), 100)]
+        flat.set("ref_loc_norm", torch.cat(ref))
+    sums: dict[str, float] = {}
+    n_mb = 0
+    params = [p for g in opt.param_groups for p in g["params"]]
+    for _ in range(cfg.epochs):
+        perm = torch.randperm(flat.numel())
+        for i in range(0, flat.numel(), cfg.minibatch):
+            mb = flat[perm[i:i + cfg.minibatch]]
+            out = loss_mod(mb)
+            loss = out["loss_critic"]
+            if not critic_only:
+                loss = loss + out["loss_objective"] + out.get("loss_entropy", torch.zeros(()))
+                if bc_w > 0:
+                    loc_norm = actor_mean(mb.select(*actor_mean.in_keys))["loc_norm"]
+                    bc = ((loc_norm - mb["ref_loc_norm"]) ** 2).mean()
+                    loss = loss + bc_w * bc
+                    sums["bc_term"] = sums.get("bc_term", 0.0) + float(bc)
+            opt.zero_grad(set_to_none=True)
+            loss.backward()
+            torch.nn.utils.clip_grad_norm_(params, cfg.max_grad_norm)
+            opt.step()
+            for k in ("loss_objective", "loss_critic", "loss_entropy", "kl_approx", "clip_fraction"):
+                if k in out.keys():
+                    sums[k] = sums.get(k, 0.0) + float(out[k].detach().mean())
+            n_mb += 1
+    stats = {k: v / max(n_mb, 1) for k, v in sums.items()}
+    stats.update(reward_mean=float(reward.mean()), success_step_frac=float(success.mean()),
+                 success_rate=float(success[done].mean()) if done.any() else float("nan"),
+                 episodes_done=float(done.sum()), bc_weight=bc_w, update_s=time.time() - t0,
+                 log_std=float(actor_mean.module.log_std.mean()),
+                 critic_only=float(critic_only))
+    return stats

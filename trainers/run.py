@@ -1,0 +1,339 @@
+"""The ``s2r train`` pipeline and its run directory.
+
+    runs/<YYYYmmdd-HHMMSS>-<task>-<robot>/
+        config.yaml            resolved TrainConfig
+        progress.json          finished stages (a resumed run skips them)
+        demos.json             which demonstration datasets were used
+        checkpoints/           bc_last.pt / ppo_last.pt (training state, atomic), bc.pt / ppo.pt (final)
+        metrics.csv, tb/       metrics (long CSV) and TensorBoard events
+        eval/                  per (stage, task, level) results, eval.csv / eval.md tables
+        videos/                rollout mp4s
+        curves.png             training curves + evaluation bars
+
+Stages: demos → bc → eval_bc → ppo → eval_ppo → report. Every stage either finishes and is
+recorded in progress.json, or resumes from its last checkpoint (kill -9 safe: all writes atomic,
+checkpoints loaded with weights_only=True)."""
+from __future__ import annotations
+
+import json
+import os
+import time
+from pathlib import Path
+from typing import Any
+
+import torch
+
+from s2r.config import load, save, to_dict
+from s2r.errors import S2RError
+from s2r.io import load_torch, save_torch_atomic, write_json_atomic, write_text_atomic
+from s2r.trainers.config import TrainConfig
+
+STAGES = ["demos", "bc", "eval_bc", "ppo", "eval_ppo", "report"]
+
+
+# ---------------------------------------------------------------------------- run directory
+def new_run_dir(cfg: TrainConfig, out_root: str | os.PathLike) -> Path:
+    task = "+".join(cfg.env.tasks)
+    stamp = time.strftime("%Y%m%d-%H%M%S")
+    d = Path(out_root) / f"{stamp}-{task}-{cfg.env.robot}"
+    i = 1
+    while d.exists():
+        d = Path(out_root) / f"{stamp}-{task}-{cfg.env.robot}-{i}"
+        i += 1
+    (d / "checkpoints").mkdir(parents=True)
+    save(cfg, d / "config.yaml")
+    return d
+
+
+def load_run_config(run_dir: str | os.PathLike) -> TrainConfig:
+    run_dir = Path(run_dir)
+    if not (run_dir / "config.yaml").is_file():
+        raise S2RError(f"{str(run_dir)!r} is not a run directory (no config.yaml). "
+                       "Pass a folder made by `s2r train`, e.g. runs/20260101-120000-PickCube-panda.")
+    return load(TrainConfig, run_dir / "config.yaml")
+
+
+class Progress:
+    def __init__(self, run_dir: Path) -> None:
+        self.path = run_dir / "progress.json"
+        self.data = json.loads(self.path.read_text()) if self.path.is_file() else {"done": [], "times": {}}
+
+    def done(self, stage: str) -> bool:
+        return stage in self.data["done"]
+
+    def mark(self, stage: str, seconds: float, **extra: Any) -> None:
+        self.data["done"].append(stage)
+        self.data["times"][stage] = self.data["times"].get(stage, 0.0) + seconds
+        self.data.update(extra)
+        write_json_atomic(self.path, self.data)
+
+    def add_time(self, stage: str, seconds: float) -> None:
+        self.data["times"][stage] = self.data["times"].get(stage, 0.0) + seconds
+        write_json_atomic(self.path, self.data)
+
+
+# ---------------------------------------------------------------------------- policy I/O
+def save_policy(path: Path, policy: torch.nn.Module, policy_name: str, stage: str, extra: dict | None = None) -> None:
+    save_torch_atomic({"stage": stage, "policy_name": policy_name, "policy_config": to_dict(policy.config),
+                       "policy": policy.state_dict(), **(extra or {})}, path)
+
+
+def load_policy_file(path: Path) -> tuple[torch.nn.Module, str]:
+    from s2r.trainers.policies import build_policy
+
+    ck = load_torch(path)
+    policy = build_policy(ck["policy_name"], ck["policy_config"])
+    policy.load_state_dict(ck["policy"])
+    return policy.eval(), ck["policy_name"]
+
+
+def load_policy(run_dir: str | os.PathLike, stage: str = "best") -> tuple[torch.nn.Module, TrainConfig]:
+    """The run's policy (``best``: after PPO if it ran, else after imitation) and its config."""
+    run_dir = Path(run_dir)
+    cfg = load_run_config(run_dir)
+    ck = run_dir / "checkpoints"
+    order = {"best": ["ppo", "bc"], "ppo": ["ppo"], "bc": ["bc"]}
+    if stage not in order:
+        from s2r.errors import unknown_name
+
+        raise unknown_name("stage", stage, order)
+    for s in order[stage]:
+        if (ck / f"{s}.pt").is_file():
+            return load_policy_file(ck / f"{s}.pt")[0], cfg
+    raise S2RError(f"Run {str(run_dir)!r} has no finished {stage} policy yet (checkpoints/"
+                   f"{'ppo.pt or bc.pt' if stage == 'best' else stage + '.pt'} missing); "
+                   f"resume it with `s2r train --resume {run_dir}`.")
+
+
+# ---------------------------------------------------------------------------- stages
+def demo_dir(cfg: TrainConfig, task: str, runs_root: Path) -> Path:
+    if cfg.demos.dir:
+        base = Path(cfg.demos.dir)
+        return base if len(cfg.env.tasks) == 1 else base / task
+    h, w = cfg.env.image_size
+    return runs_root / "demos" / f"{task}-{cfg.env.robot}-{cfg.env.cameras}-{cfg.env.rand}-{h}x{w}-{cfg.env.control_mode}"
+
+
+def stage_demos(cfg: TrainConfig, run_dir: Path, progress: bool) -> list[str]:
+    from s2r.dataset import DemoDataset
+    from s2r.trainers.demos import DemoConfig, record_demos
+
+    paths = []
+    for task in cfg.env.tasks:
+        d = demo_dir(cfg, task, run_dir.parent)
+        existing = DemoDataset.open(d) if (d / "meta.json").exists() else None
+        if existing is not None and len(existing) >= cfg.demos.episodes:
+            print(f"[demos] reusing {len(existing)} episodes in {d}")
+        else:
+            dcfg = DemoConfig(task=task, robot=cfg.env.robot, cameras=cfg.env.cameras, rand=cfg.env.rand,
+                              n=cfg.demos.episodes, seed=cfg.demos.seed, workers=cfg.demos.workers,
+                              image_size=tuple(cfg.env.image_size), control_mode=cfg.env.control_mode)
+            record_demos(dcfg, d, progress=progress)
+        paths.append(str(d))
+    write_json_atomic(run_dir / "demos.json", {"datasets": paths, "episodes": cfg.demos.episodes})
+    return paths
+
+
+def open_demos(run_dir: Path) -> list:
+    from s2r.dataset import DemoDataset
+
+    info = json.loads((run_dir / "demos.json").read_text())
+    return [_first_n(DemoDataset.open(p), info["episodes"]) for p in info["datasets"]]
+
+
+def _first_n(ds, n: int):
+    ds._index = ds._index[:n]  # use exactly the configured number of episodes
+    return ds
+
+
+def build_policy_for(cfg: TrainConfig, datasets: list) -> torch.nn.Module:
+    from s2r.trainers.policies import build_policy
+
+    ep = datasets[0].episode(0)
+    cams = list(ep["obs", "cameras"].keys())
+    rig_order = _rig_order(cfg.env.cameras, cams)
+    priv_dims = {int(ds.episode(0)["obs", "privileged"].shape[-1]) for ds in datasets}
+    params = {k: v for k, v in cfg.policy.items() if k != "name"}
+    params.update(cameras=rig_order, image_size=list(cfg.env.image_size),
+                  proprio_dim=int(ep["obs", "proprio"].shape[-1]), action_dim=int(ep["action"].shape[-1]),
+                  privileged_dim=priv_dims.pop() if len(priv_dims) == 1 else 0)
+    return build_policy(cfg.policy.get("name", "chunk_vla"), params)
+
+
+def _rig_order(rig: str, cams: list[str]) -> list[str]:
+    try:
+        from s2r.envs.cameras import RIGS
+
+        names = list(RIGS.get(rig).names)
+        return [c for c in names if c in cams] or cams
+    except Exception:
+        return cams
+
+
+def _merged_stats(datasets: list, key) -> dict[str, torch.Tensor]:
+    xs = [torch.as_tensor(ds.episode(i)[key]).float() for ds in datasets for i in range(len(ds))]
+    x = torch.cat(xs)
+    return {"mean": x.mean(0), "std": x.std(0).clamp_min(1e-6)}
+
+
+def stage_bc(cfg: TrainConfig, run_dir: Path, logger, progress: bool) -> torch.nn.Module:
+    from s2r.trainers.bc import load_chunk_data, train_bc
+
+    datasets = open_demos(run_dir)
+    policy = build_policy_for(cfg, datasets)
+    policy.set_normalizer(_merged_stats(datasets, "action"), _merged_stats(datasets, ("obs", "proprio")),
+                          _merged_stats(datasets, ("obs", "privileged")) if policy.config.privileged_dim else None)
+    data = load_chunk_data(datasets, policy.config.chunk, policy.config.cameras, depth=policy.config.use_depth)
+    n_params = sum(p.numel() for p in policy.parameters())
+    print(f"[bc] {len(data)} frames from {sum(len(d) for d in datasets)} episodes; "
+          f"{cfg.policy.get('name')} with {n_params / 1e6:.2f}M parameters")
+    ckpt = run_dir / "checkpoints" / "bc_last.pt"
+    if ckpt.is_file():
+        logger.rewind("bc", int(load_torch(ckpt)["step"]))
+    ema = train_bc(policy, data, cfg.bc, ckpt, policy_name=cfg.policy.get("name", "chunk_vla"),
+                   policy_config=to_dict(policy.config), log=lambda s, v: logger.log("bc", s, v),
+                   seed=cfg.seed, progress=progress)
+    save_policy(run_dir / "checkpoints" / "bc.pt", ema, cfg.policy.get("name", "chunk_vla"), "bc")
+    return ema
+
+
+def stage_eval(cfg: TrainConfig, run_dir: Path, stage: str, logger, progress: bool,
+               levels: list[str] | None = None, episodes: int | None = None, tag: str | None = None) -> list[dict]:
+    """Evaluate checkpoints/<stage>.pt; per-(task, level) results land in eval/<tag>/ as they finish."""
+    from s2r.trainers.evaluate import evaluate_policy
+
+    tag = tag or stage
+    policy, name = load_policy_file(run_dir / "checkpoints" / f"{stage}.pt")
+    out = run_dir / "eval" / tag
+    out.mkdir(parents=True, exist_ok=True)
+    levels = levels or cfg.eval.levels
+    episodes = episodes or cfg.eval.episodes
+    execute = min(cfg.eval.execute_steps, policy.config.chunk)
+    skip = set()
+    for task in cfg.env.tasks:
+        for lv in levels:
+            f = out / f"{task}-{lv}.json"
+            if f.is_file() and json.loads(f.read_text()).get("episodes") == episodes:
+                skip.add((task, lv))
+
+    def done(task: str, level: str, results: list[dict]) -> None:
+        write_json_atomic(out / f"{task}-{level}.json", {"episodes": episodes, "results": results})
+        so = sum(r["success_once"] for r in results) / len(results)
+        se = sum(r["success_at_end"] for r in results) / len(results)
+        logger.log(f"eval_{tag}", 0, {f"{level}/success_once": so, f"{level}/success_at_end": se})
+
+    evaluate_policy(policy, name, tasks=cfg.env.tasks, levels=levels, episodes=episodes,
+                    env=dict(robot=cfg.env.robot, cameras=cfg.env.cameras, image_size=cfg.env.image_size,
+                             control_mode=cfg.env.control_mode),
+                    seed_offset=cfg.eval.seed_offset, workers=cfg.eval.workers, execute_steps=execute,
+                    video_dir=run_dir / "videos", videos=cfg.eval.videos, video_level=cfg.env.rand,
+                    tag=tag, progress=progress, on_level_done=done, skip=skip)
+    results = []
+    for task in cfg.env.tasks:
+        for lv in levels:
+            rs = json.loads((out / f"{task}-{lv}.json").read_text())["results"]
+            results += [dict(r, stage=tag, task=task, level=lv) for r in rs]
+    write_tables(run_dir)
+    return results
+
+
+def write_tables(run_dir: Path) -> list[dict]:
+    """eval.csv / eval.md from every finished (stage, task, level) under eval/."""
+    from s2r.trainers.evaluate import summarize, table_csv, table_markdown
+
+    results = []
+    for stage_dir in sorted((run_dir / "eval").glob("*")):
+        for f in sorted(stage_dir.glob("*.json")):
+            task, level = f.stem.rsplit("-", 1)
+            results += [dict(r, stage=stage_dir.name, task=task, level=level)
+                        for r in json.loads(f.read_text())["results"]]
+    rows = summarize(results)
+    write_text_atomic(run_dir / "eval.csv", table_csv(rows))
+    write_text_atomic(run_dir / "eval.md", table_markdown(rows))
+    return rows
+
+
+def stage_ppo(cfg: TrainConfig, run_dir: Path, logger, progress: bool) -> torch.nn.Module:
+    from s2r.trainers.ppo import train_ppo
+
+    policy, name = load_policy_file(run_dir / "checkpoints" / "bc.pt")
+    ckpt = run_dir / "checkpoints" / "ppo_last.pt"
+    if ckpt.is_file():
+        logger.rewind("ppo", int(load_torch(ckpt)["frames"]))
+    tasks = cfg.env.tasks if policy.config.privileged_dim > 0 else cfg.env.tasks[:1]
+    priv = policy.config.privileged_dim
+    if priv == 0:
+        raise S2RError("PPO needs the privileged state of a single task layout; these tasks differ "
+                       "(set ppo.enabled=false, or train one task).")
+    env_cfg = dict(robot=cfg.env.robot, cameras=cfg.env.cameras, image_size=cfg.env.image_size,
+                   control_mode=cfg.env.control_mode)
+    policy = train_ppo(policy, cfg.ppo, env_cfg, tasks, cfg.env.rand, ckpt, privileged_dim=priv,
+                       log=lambda s, v: logger.log("ppo", s, v), progress=progress)
+    save_policy(run_dir / "checkpoints" / "ppo.pt", policy.eval(), name, "ppo")
+    return policy
+
+
+def write_report(cfg: TrainConfig, run_dir: Path, prog: Progress) -> None:
+    from s2r.trainers.metrics import plot_curves
+
+    plot_curves(run_dir)
+    rows = write_tables(run_dir)
+    times = prog.data["times"]
+    lines = [f"# Run {run_dir.name}", "", f"tasks {', '.join(cfg.env.tasks)} · robot {cfg.env.robot} · "
+             f"rig {cfg.env.cameras} · training level {cfg.env.rand} · preset {cfg.preset}", "",
+             "## Evaluation", "", (run_dir / "eval.md").read_text() if rows else "(none)", "",
+             "## Wall time (s)", ""]
+    lines += [f"- {k}: {v:.0f}" for k, v in times.items()]
+    lines += [f"- total: {sum(times.values()):.0f}", f"- peak RSS of the main process: "
+              f"{_peak_rss_mb():.0f} MiB", "", "![curves](curves.png)", ""]
+    write_text_atomic(run_dir / "README.md", "\n".join(lines))
+
+
+def _peak_rss_mb() -> float:
+    import resource
+
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+
+
+def run_pipeline(run_dir: Path, progress: bool = True) -> Path:
+    """Run (or resume) every unfinished stage of ``run_dir``."""
+    from s2r.trainers.metrics import MetricsLogger
+
+    cfg = load_run_config(run_dir)
+    prog = Progress(run_dir)
+    logger = MetricsLogger(run_dir)
+    todo = [s for s in STAGES if not prog.done(s)]
+    print(f"[s2r train] run {run_dir}  stages to do: {', '.join(todo) or 'none'}")
+    try:
+        for stage in STAGES:
+            if prog.done(stage):
+                continue
+            if stage in ("ppo", "eval_ppo") and not cfg.ppo.enabled:
+                prog.mark(stage, 0.0)
+                continue
+            if stage.startswith("eval_") and stage[5:] not in cfg.eval.stages:
+                prog.mark(stage, 0.0)
+                continue
+            t0 = time.time()
+            print(f"[s2r train] stage {stage} ({STAGES.index(stage) + 1}/{len(STAGES)})", flush=True)
+            if stage == "demos":
+                stage_demos(cfg, run_dir, progress)
+            elif stage == "bc":
+                stage_bc(cfg, run_dir, logger, progress)
+            elif stage == "eval_bc":
+                stage_eval(cfg, run_dir, "bc", logger, progress)
+            elif stage == "ppo":
+                stage_ppo(cfg, run_dir, logger, progress)
+            elif stage == "eval_ppo":
+                stage_eval(cfg, run_dir, "ppo", logger, progress)
+            elif stage == "report":
+                prog.mark("report", 0.0, peak_rss_mb=_peak_rss_mb())
+                write_report(cfg, run_dir, prog)
+                continue
+            prog.mark(stage, time.time() - t0)
+    finally:
+        logger.close()
+    print(f"[s2r train] done: {run_dir}")
+    if (run_dir / "eval.md").is_file():
+        print((run_dir / "eval.md").read_text())
+    return run_dir
