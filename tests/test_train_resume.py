@@ -1,0 +1,76 @@
+"""`s2r train` pipeline: kill -9 during imitation, `--resume`, finish; stage bookkeeping.
+
+Uses a small synthetic demonstration dataset on disk (the real DemoDataset format) so the test
+needs no simulator; the PPO/eval stages with the simulator are covered in test_ppo_env.py."""
+from __future__ import annotations
+
+import csv
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from s2r.io import load_torch
+from test_bc import make_dataset
+
+SMALL = ["policy.encoder_input=32", "policy.encoder_channels=[8,8,16,16]", "policy.token_grid=2",
+         "policy.d_model=32", "policy.head_layers=1", "policy.chunk=4", "env.image_size=[32,32]",
+         "bc.batch_size=4", "bc.threads=1", "bc.log_every=5", "ppo.enabled=false", "eval.stages=[]",
+         "eval.execute_steps=1"]
+
+
+def _train(args: list[str]) -> subprocess.Popen:
+    env = dict(os.environ, PYTHONUNBUFFERED="1")
+    return subprocess.Popen([sys.executable, "-m", "s2r.cli", "train", "--no-progress", *args],
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, env=env, text=True)
+
+
+def test_kill9_during_imitation_then_resume(tmp_path):
+    ds = make_dataset(tmp_path / "demos", lengths=(9, 8, 7))
+    sets = SMALL + [f"demos.dir={ds.root}", "demos.episodes=3", "bc.steps=300", "bc.ckpt_every=10"]
+    proc = _train(["--env", "PickCube", "--preset", "quick", "--out", str(tmp_path / "runs")]
+                  + [x for s in sets for x in ("--set", s)])
+    runs = tmp_path / "runs"
+    deadline = time.time() + 120
+    ckpt = None
+    while time.time() < deadline and proc.poll() is None:
+        found = list(runs.glob("*/checkpoints/bc_last.pt"))
+        if found and load_torch(found[0])["step"] >= 20:
+            ckpt = found[0]
+            break
+        time.sleep(0.2)
+    assert ckpt is not None, proc.communicate()[0][-3000:]
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    run_dir = ckpt.parent.parent
+    killed_at = load_torch(ckpt)["step"]
+    assert 20 <= killed_at < 300
+    assert not (run_dir / "checkpoints" / "bc.pt").exists()
+
+    out = subprocess.run([sys.executable, "-m", "s2r.cli", "train", "--no-progress", "--resume", str(run_dir)],
+                         capture_output=True, text=True, timeout=240)
+    assert out.returncode == 0, out.stdout[-3000:] + out.stderr[-3000:]
+    assert "stages to do: bc" in out.stdout            # demos were finished before the kill
+    assert load_torch(run_dir / "checkpoints" / "bc_last.pt")["step"] == 300
+    final = load_torch(run_dir / "checkpoints" / "bc.pt")
+    assert final["stage"] == "bc" and final["policy_config"]["chunk"] == 4
+    with open(run_dir / "metrics.csv") as f:
+        steps = [int(r["step"]) for r in csv.DictReader(f) if r["stage"] == "bc" and r["name"] == "loss"]
+    assert steps == sorted(set(steps)) and steps[-1] == 300   # no duplicated rows after the rewind
+    assert (run_dir / "curves.png").stat().st_size > 1000
+    assert "report" in (run_dir / "progress.json").read_text()
+
+    from s2r.trainers.run import load_policy
+
+    policy, cfg = load_policy(run_dir)
+    assert cfg.bc.steps == 300 and policy.config.cameras == ["left", "right"]
+
+
+def test_resume_rejects_non_run_dir(tmp_path):
+    out = subprocess.run([sys.executable, "-m", "s2r.cli", "train", "--resume", str(tmp_path)],
+                         capture_output=True, text=True, timeout=60)
+    assert out.returncode == 2 and "not a run directory" in " ".join(out.stderr.split())
