@@ -260,28 +260,47 @@ def _json_default(o: Any) -> Any:
 
 
 class Ros2EpisodeWriter:
-    """Writes a log the way a ROS 2 robot would (sensor_msgs/Image or CompressedImage,
-    CameraInfo, JointState; actions as std_msgs/Float64MultiArray), with ``mcap_ros2``."""
+    """Writes a log the way a ROS 2 robot would, with ``mcap_ros2``: sensor_msgs/Image or
+    CompressedImage, CameraInfo, JointState, tf2_msgs/TFMessage, the commanded action as
+    std_msgs/Float64MultiArray and the instruction as std_msgs/String. Same ``write_step``
+    signature as :class:`EpisodeWriter`."""
 
     def __init__(self, path: str | os.PathLike, info: EpisodeInfo, image_format: str = "jpeg",
                  image_topic: str = "/camera/{name}/image_raw", info_topic: str = "/camera/{name}/camera_info",
-                 joint_topic: str = "/joint_states", action_topic: str = "/action",
-                 encoding: str = "rgb8") -> None:
+                 joint_topic: str = "/joint_states", action_topic: str = "/action", tf_topic: str = "/tf",
+                 instruction_topic: str = "/instruction", encoding: str = "rgb8", jpeg_quality: int = 90) -> None:
         from mcap_ros2.writer import Writer
 
-        self.info, self.image_format, self.encoding = info, image_format, encoding
+        if image_format not in IMAGE_FORMATS:
+            raise S2RError(f"Unknown image format {image_format!r}. Accepted: {', '.join(IMAGE_FORMATS)}.")
+        self.info, self.image_format, self.encoding, self.jpeg_quality = info, image_format, encoding, jpeg_quality
         self.image_topic, self.info_topic = image_topic, info_topic
-        self.joint_topic, self.action_topic = joint_topic, action_topic
-        self._w = Writer(str(path))
-        reg = lambda t: self._w.register_msgdef(ros2_msgs.schema_name(t), ros2_msgs.msgdef(t))  # noqa: E731
-        self._image = reg("sensor_msgs/Image")
-        self._cimage = reg("sensor_msgs/CompressedImage")
-        self._cinfo = reg("sensor_msgs/CameraInfo")
-        self._joints = reg("sensor_msgs/JointState")
-        self._action = reg("std_msgs/Float64MultiArray")
+        self.joint_topic, self.action_topic, self.tf_topic = joint_topic, action_topic, tf_topic
+        self.instruction_topic = instruction_topic
+        self.path = Path(path)
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self._tmp = self.path.with_name(f".{self.path.name}.partial")
+        self._w = Writer(str(self._tmp))
+        self._s = {t: self._w.register_msgdef(ros2_msgs.schema_name(t), ros2_msgs.msgdef(t)) for t in (
+            "sensor_msgs/Image", "sensor_msgs/CompressedImage", "sensor_msgs/CameraInfo",
+            "sensor_msgs/JointState", "std_msgs/Float64MultiArray", "tf2_msgs/TFMessage", "std_msgs/String")}
+        self._steps = 0
+
+    def _msg(self, topic: str, kind: str, msg: dict, t_ns: int, stamp_ns: int) -> None:
+        self._w.write_message(topic, self._s[kind], msg, log_time=int(t_ns), publish_time=int(stamp_ns))
+
+    def write_instruction(self, t_ns: int, text: str, index: int = 0) -> None:
+        self._msg(self.instruction_topic, "std_msgs/String", {"data": text}, t_ns, t_ns)
+
+    def _tf(self, parent: str, child: str, T: np.ndarray, stamp_ns: int) -> dict:
+        T = np.asarray(T, dtype=np.float64)
+        q = rot_to_quat_xyzw(T[:3, :3])
+        return {"header": ros2_msgs.header(stamp_ns, parent), "child_frame_id": child, "transform": {
+            "translation": dict(zip("xyz", map(float, T[:3, 3]))), "rotation": dict(zip("xyzw", map(float, q)))}}
 
     def write_step(self, t_ns: int, images: Mapping[str, np.ndarray], joint_pos: Sequence[float],
-                   joint_vel: Sequence[float], action: Sequence[float] | None,
+                   joint_vel: Sequence[float], action: Sequence[float] | None, tcp_pose: np.ndarray | None = None,
+                   depth: Mapping[str, np.ndarray] | None = None, chunk_index: int | None = None,
                    stamp_ns: int | None = None) -> None:
         """``stamp_ns`` is the header (capture) stamp; ``t_ns`` the log (receive) time."""
         stamp_ns = t_ns if stamp_ns is None else stamp_ns
@@ -291,32 +310,47 @@ class Ros2EpisodeWriter:
             topic = self.image_topic.format(name=cam.name)
             if self.image_format == "raw":
                 data = rgb if self.encoding == "rgb8" else cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR)
-                self._w.write_message(topic, self._image, {
+                self._msg(topic, "sensor_msgs/Image", {
                     "header": hdr, "height": rgb.shape[0], "width": rgb.shape[1], "encoding": self.encoding,
                     "is_bigendian": 0, "step": rgb.shape[1] * 3, "data": np.ascontiguousarray(data).tobytes()},
-                    log_time=t_ns, publish_time=stamp_ns)
+                    t_ns, stamp_ns)
             else:
-                self._w.write_message(topic, self._cimage, {
-                    "header": hdr, "format": self.image_format, "data": encode_image(rgb, self.image_format)},
-                    log_time=t_ns, publish_time=stamp_ns)
+                self._msg(topic, "sensor_msgs/CompressedImage", {
+                    "header": hdr, "format": self.image_format,
+                    "data": encode_image(rgb, self.image_format, self.jpeg_quality)}, t_ns, stamp_ns)
             K = np.asarray(cam.K, dtype=np.float64)
-            self._w.write_message(self.info_topic.format(name=cam.name), self._cinfo, {
+            self._msg(self.info_topic.format(name=cam.name), "sensor_msgs/CameraInfo", {
                 "header": hdr, "height": cam.height, "width": cam.width, "distortion_model": "plumb_bob",
                 "d": [0.0] * 5, "k": K.ravel().tolist(), "r": np.eye(3).ravel().tolist(),
                 "p": np.concatenate([K, np.zeros((3, 1))], 1).ravel().tolist(), "binning_x": 0,
                 "binning_y": 0, "roi": {"x_offset": 0, "y_offset": 0, "height": 0, "width": 0,
-                                        "do_rectify": False}}, log_time=t_ns, publish_time=stamp_ns)
-        self._w.write_message(self.joint_topic, self._joints, {
+                                        "do_rectify": False}}, t_ns, stamp_ns)
+        tfs = [self._tf("world", "base", self.info.T_world_base, stamp_ns)]
+        tfs += [self._tf("base", f"{c.name}_optical", c.T_base_cam, stamp_ns) for c in self.info.cameras]
+        if tcp_pose is not None:
+            tfs.append(self._tf("base", "tcp", tcp_pose, stamp_ns))
+        self._msg(self.tf_topic, "tf2_msgs/TFMessage", {"transforms": tfs}, t_ns, stamp_ns)
+        self._msg(self.joint_topic, "sensor_msgs/JointState", {
             "header": ros2_msgs.header(stamp_ns, "base"), "name": list(self.info.joint_names),
             "position": [float(v) for v in joint_pos], "velocity": [float(v) for v in joint_vel],
-            "effort": []}, log_time=t_ns, publish_time=stamp_ns)
+            "effort": []}, t_ns, stamp_ns)
         if action is not None:
-            self._w.write_message(self.action_topic, self._action, {
-                "layout": {"dim": [], "data_offset": 0}, "data": [float(v) for v in action]},
-                log_time=t_ns, publish_time=stamp_ns)
+            self._msg(self.action_topic, "std_msgs/Float64MultiArray", {
+                "layout": {"dim": [], "data_offset": 0}, "data": [float(v) for v in action]}, t_ns, stamp_ns)
+        self._steps += 1
 
-    def close(self) -> None:
+    def close(self, success: bool, rand: Mapping[str, Any] | None = None, instruction: str = "") -> Path:
+        self._w.add_metadata("episode", {
+            "robot": self.info.robot, "task": self.info.task, "seed": str(self.info.seed),
+            "success": str(bool(success)).lower(), "instruction": instruction, "steps": str(self._steps),
+            "control_mode": self.info.control_mode, "policy": self.info.policy,
+            "rand": json.dumps(rand or {}, default=_json_default, sort_keys=True)})
         self._w.finish()
+        os.replace(self._tmp, self.path)
+        return self.path
+
+    def abort(self) -> None:
+        self._tmp.unlink(missing_ok=True)
 
 
 # ============================================================================================
@@ -688,6 +722,8 @@ def load_episode(path: str | os.PathLike, topics: TopicMap, joint_names: Sequenc
     if topics.instruction and topics.instruction in raw.series:
         m = raw.series[topics.instruction].msgs[0]
         ep.instruction = m.get("text") if isinstance(m, dict) else str(getattr(m, "data", m))
+    elif topics.instruction and topics.instruction != TopicMap.instruction:
+        raise _missing_topic("instruction", topics.instruction, raw, "instruction")
     return ep
 
 

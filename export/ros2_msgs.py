@@ -29,6 +29,13 @@ _FIELDS: dict[str, str] = {
         "float64[9] k\nfloat64[9] r\nfloat64[12] p\nuint32 binning_x\nuint32 binning_y\n"
         "sensor_msgs/RegionOfInterest roi"
     ),
+    "geometry_msgs/Vector3": "float64 x\nfloat64 y\nfloat64 z",
+    "geometry_msgs/Quaternion": "float64 x\nfloat64 y\nfloat64 z\nfloat64 w",
+    "geometry_msgs/Transform": "geometry_msgs/Vector3 translation\ngeometry_msgs/Quaternion rotation",
+    "geometry_msgs/TransformStamped": (
+        "std_msgs/Header header\nstring child_frame_id\ngeometry_msgs/Transform transform"),
+    "tf2_msgs/TFMessage": "geometry_msgs/TransformStamped[] transforms",
+    "std_msgs/String": "string data",
     "std_msgs/MultiArrayDimension": "string label\nuint32 size\nuint32 stride",
     "std_msgs/MultiArrayLayout": "std_msgs/MultiArrayDimension[] dim\nuint32 data_offset",
     "std_msgs/Float64MultiArray": "std_msgs/MultiArrayLayout layout\nfloat64[] data",
@@ -43,6 +50,8 @@ _DEPS: dict[str, tuple[str, ...]] = {
     "sensor_msgs/CameraInfo": (
         "std_msgs/Header", "builtin_interfaces/Time", "sensor_msgs/RegionOfInterest"),
     "std_msgs/MultiArrayLayout": ("std_msgs/MultiArrayDimension",),
+    "tf2_msgs/TFMessage": ("geometry_msgs/TransformStamped", "std_msgs/Header", "builtin_interfaces/Time",
+                           "geometry_msgs/Transform", "geometry_msgs/Vector3", "geometry_msgs/Quaternion"),
     "std_msgs/Float64MultiArray": ("std_msgs/MultiArrayLayout", "std_msgs/MultiArrayDimension"),
     "std_msgs/Float32MultiArray": ("std_msgs/MultiArrayLayout", "std_msgs/MultiArrayDimension"),
 }

@@ -1,0 +1,73 @@
+"""Run an exported policy (``.pt`` TorchScript, ``.pt2`` torch.export, ``.onnx`` onnxruntime)
+with its sidecar: one call signature for record, eval-log and the latency bench."""
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from s2r.errors import S2RError
+
+RUNTIMES = {".pt": "torchscript", ".pt2": "pt2", ".onnx": "onnx"}
+
+
+class ExportedPolicy:
+    def __init__(self, path: str | Path, threads: int | None = 1) -> None:
+        from s2r.export.bundle import load_sidecar
+
+        self.path = Path(path)
+        if not self.path.is_file():
+            raise S2RError(f"Exported policy {str(self.path)!r} does not exist (write one with `s2r export RUN`).")
+        self.runtime = RUNTIMES.get(self.path.suffix)
+        if self.runtime is None:
+            raise S2RError(f"Cannot run {str(self.path)!r}: accepted exported policies are "
+                           f"{', '.join(f'*{s} ({r})' for s, r in RUNTIMES.items())}.")
+        self.sidecar: dict[str, Any] = load_sidecar(self.path)
+        if threads is not None:
+            torch.set_num_threads(threads)
+        try:
+            self._fn = self._load(threads or 1)
+        except Exception as e:  # noqa: BLE001 - a damaged artifact is a user-facing problem
+            raise S2RError(f"Could not load {str(self.path)!r} as {self.runtime} "
+                           f"({type(e).__name__}: {str(e).splitlines()[0] if str(e) else ''}).") from None
+        self.cameras: list[str] = [c["name"] for c in self.sidecar["cameras"]]
+        self.camera_hw = tuple(self.sidecar["spec"]["camera_hw"])
+        self.action_dim = int(self.sidecar["action"]["dim"])
+        self.instructions: list[str] = list(self.sidecar["instructions"])
+
+    def _load(self, threads: int):
+        if self.runtime == "torchscript":
+            from s2r.export.torchscript import load_torchscript
+
+            return load_torchscript(self.path).eval()
+        if self.runtime == "pt2":
+            from s2r.export.pt2 import load_pt2
+
+            return load_pt2(self.path)
+        from s2r.export.onnx import OrtPolicy
+
+        return OrtPolicy(self.path, threads=threads)
+
+    def instruction_index(self, text: str | None) -> int:
+        if text is None:
+            if len(self.instructions) == 1:
+                return 0
+            raise S2RError(f"No instruction given and the policy bakes {len(self.instructions)}: "
+                           f"{self.instructions}. Pass --instruction TEXT.")
+        if text not in self.instructions:
+            raise S2RError(f"Instruction {text!r} is not baked into {self.path.name}. "
+                           f"Accepted: {self.instructions}.")
+        return self.instructions.index(text)
+
+    def __call__(self, rgb: np.ndarray, proprio: np.ndarray, instruction: np.ndarray, intrinsic: np.ndarray,
+                 extrinsic: np.ndarray) -> np.ndarray:
+        """Batched numpy in (shapes as the sidecar's ``inputs``), actions [B, n_execute, A] out."""
+        args = (np.ascontiguousarray(rgb, np.uint8), np.ascontiguousarray(proprio, np.float32),
+                np.ascontiguousarray(instruction, np.int64), np.ascontiguousarray(intrinsic, np.float32),
+                np.ascontiguousarray(extrinsic, np.float32))
+        if self.runtime == "onnx":
+            return np.asarray(self._fn(*args))
+        with torch.no_grad():
+            return self._fn(*(torch.from_numpy(a) for a in args)).numpy()
