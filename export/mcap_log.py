@@ -112,7 +112,8 @@ class EpisodeWriter:
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self._tmp = self.path.with_name(f".{self.path.name}.partial")
         self._f = open(self._tmp, "wb")
-        self._w = Writer(self._f, compression=CompressionType.ZSTD)
+        # 256 KiB chunks: a crash or a cut file loses at most the last chunk, not the episode.
+        self._w = Writer(self._f, compression=CompressionType.ZSTD, chunk_size=256 * 1024)
         self._w.start(profile="", library="s2r")
         self._proto_channels: dict[str, int] = {}
         self._json_channels: dict[str, int] = {}
@@ -280,7 +281,7 @@ class Ros2EpisodeWriter:
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self._tmp = self.path.with_name(f".{self.path.name}.partial")
-        self._w = Writer(str(self._tmp))
+        self._w = Writer(str(self._tmp), chunk_size=256 * 1024)
         self._s = {t: self._w.register_msgdef(ros2_msgs.schema_name(t), ros2_msgs.msgdef(t)) for t in (
             "sensor_msgs/Image", "sensor_msgs/CompressedImage", "sensor_msgs/CameraInfo",
             "sensor_msgs/JointState", "std_msgs/Float64MultiArray", "tf2_msgs/TFMessage", "std_msgs/String")}

@@ -1,0 +1,41 @@
+from __future__ import annotations
+
+ORDER = 64
+
+import argparse
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "eval-log", help="run an exported policy on recorded MCAP logs and compare actions",
+        description="Replay recorded logs (s2r logs or ROS 2 logs with sensor_msgs Image/"
+        "CompressedImage/JointState/CameraInfo) through an exported policy: camera frames and joint "
+        "states are aligned by receive time, predicted actions compared with recorded ones "
+        "(per-dimension MAE/MSE, translation direction accuracy, gripper accuracy around gripper "
+        "changes, interval-restricted MSE, frames/s). Writes report.md, metrics.csv/json and plots.")
+    p.add_argument("policy", help="exported policy: policy.pt (TorchScript), policy.pt2 or policy.onnx")
+    p.add_argument("logs", nargs="+", metavar="LOG", help="MCAP log file(s)")
+    p.add_argument("--out", default="eval_log_report", help="report directory")
+    p.add_argument("--topic", action="append", default=[], metavar="KEY=/TOPIC",
+                   help="topic mapping, repeatable; keys image.<cam>, calibration.<cam>, joint_states, "
+                   "action, instruction, tf (defaults: the s2r layout)")
+    p.add_argument("--topics", default=None, metavar="YAML", help="topic mapping file with the same keys")
+    p.add_argument("--instruction", default=None, help="instruction text (default: the log's)")
+    p.add_argument("--query", choices=["auto", "every", "chunk"], default="auto",
+                   help="auto: follow the log's chunk indices if present, else query every step")
+    p.add_argument("--max-age-ms", type=float, default=250.0,
+                   help="a frame/joint state older than this at action time counts as missing")
+    p.add_argument("--gripper-window", type=int, default=5, help="steps either side of a gripper change")
+    p.add_argument("--allow-partial", action="store_true",
+                   help="evaluate the readable part of a truncated/corrupt log instead of failing")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from s2r.export.eval_log import EvalOptions, evaluate_logs
+
+    opts = EvalOptions(topics=args.topic, topics_yaml=args.topics, instruction=args.instruction,
+                       max_age_ms=args.max_age_ms, allow_partial=args.allow_partial, query=args.query,
+                       gripper_window=args.gripper_window)
+    evaluate_logs(args.policy, args.logs, args.out, opts)
+    return 0

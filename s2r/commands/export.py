@@ -1,0 +1,35 @@
+from __future__ import annotations
+
+ORDER = 60
+
+import argparse
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "export", help="export a trained run for hardware (TorchScript, torch.export, ONNX)",
+        description="Write a self-contained deploy module (resize, normalisation, policy, "
+        "un-normalisation, chunk handling, clamping to the robot's action bounds, instruction "
+        "embeddings baked in) as TorchScript policy.pt, torch.export policy.pt2 and ONNX policy.onnx, "
+        "plus the policy.json sidecar (robot, control mode and units, cameras, resolution and "
+        "intrinsics, action layout, s2r version, checksums). Each artifact is checked against the "
+        "eager policy and its max abs difference printed.")
+    p.add_argument("run", help="run directory (config.yaml + checkpoints/*.pt)")
+    p.add_argument("--out", default=None, help="output directory (default RUN/export)")
+    p.add_argument("--checkpoint", default=None, help="checkpoint file (default: the newest in RUN/checkpoints)")
+    p.add_argument("--n-execute", type=int, default=None,
+                   help="actions of each predicted chunk the module returns (default: the run's eval.execute_steps)")
+    p.add_argument("--formats", default="torchscript,pt2,onnx",
+                   help="comma-separated subset of torchscript,pt2,onnx")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from s2r.export.from_run import export_run
+
+    formats = tuple(f.strip() for f in args.formats.split(",") if f.strip())
+    side = export_run(args.run, args.out, args.checkpoint, args.n_execute, formats)
+    print(f"wrote {', '.join(a['file'] for a in side['artifacts'].values())} and policy.json "
+          f"(robot {side['robot']}, cameras {[c['name'] for c in side['cameras']]}, "
+          f"action {side['action']['dim']}-D {side['control_mode']})")
+    return 0
