@@ -1,0 +1,133 @@
+"""Export of the real chunk_vla policy: TorchScript / torch.export / ONNX parity with eager, the
+sidecar, and loading the TorchScript file in a process where only torch is importable."""
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+import warnings
+from pathlib import Path
+
+import pytest
+import torch
+
+from s2r.errors import S2RError
+from s2r.export.bundle import TOLERANCE, export_policy, load_sidecar, sha256
+from s2r.export.deploy import DeploySpec, build_deploy, example_inputs
+from s2r.trainers.policies import build_policy
+
+INSTR = ["pick up the red cube", "push the cube"]
+
+
+def make_policy(hw=(128, 128)):
+    torch.manual_seed(0)
+    p = build_policy("chunk_vla", {"cameras": ["front"], "image_size": list(hw), "proprio_dim": 22,
+                                   "action_dim": 4, "chunk": 8, "encoder_channels": [8, 16, 32, 32],
+                                   "d_model": 64, "head_layers": 1})
+    # Non-trivial normaliser so un-normalisation is exercised.
+    p.set_normalizer({"mean": torch.tensor([0.01, -0.02, 0.0, 0.2]), "std": torch.tensor([0.02, 0.02, 0.03, 0.9])},
+                     {"mean": torch.zeros(22), "std": torch.ones(22)})
+    return p.eval()
+
+
+def spec(cam_hw=(160, 160)) -> DeploySpec:
+    return DeploySpec(cameras=["front"], camera_hw=list(cam_hw), policy_hw=[128, 128], proprio_dim=22,
+                      action_dim=4, chunk=8, n_execute=4, action_low=[-0.05, -0.05, -0.05, -1.0],
+                      action_high=[0.05, 0.05, 0.05, 1.0], instructions=INSTR, action_units=["m", "m", "m", "1"])
+
+
+@pytest.fixture(scope="module")
+def exported(tmp_path_factory):
+    out = tmp_path_factory.mktemp("export")
+    lang = torch.randn(len(INSTR), 384)
+    lines: list[str] = []
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        side = export_policy(make_policy(), spec(), lang, out, {"robot": "panda"}, log=lines.append)
+    return out, side, lang, lines, caught
+
+
+def test_artifacts_match_eager_and_report_the_difference(exported):
+    out, side, _, lines, _ = exported
+    for fmt, name in (("torchscript", "policy.pt"), ("pt2", "policy.pt2"), ("onnx", "policy.onnx")):
+        a = side["artifacts"][fmt]
+        assert (out / name).is_file() and a["sha256"] == sha256(out / name)
+        assert a["max_abs_diff"] <= TOLERANCE[fmt]
+        assert any(line.startswith(fmt) and "max |diff| vs eager" in line for line in lines)
+    assert TOLERANCE["torchscript"] == 1e-5 and TOLERANCE["onnx"] == 1e-4
+    assert side["artifacts"]["torchscript"]["mode"] == "script"
+
+
+def test_torchscript_deprecation_warnings_do_not_reach_the_user(exported):
+    caught = exported[4]
+    noisy = [w for w in caught if "TorchScript" in str(w.message) or "torch.jit" in str(w.message)]
+    assert noisy == []
+
+
+def test_sidecar_describes_the_interface(exported):
+    out, side, *_ = exported
+    disk = json.loads((out / "policy.json").read_text())
+    assert disk["robot"] == "panda" and disk["control_mode"] == "pd_ee_delta_pos"
+    assert disk["cameras"] == [{"name": "front", "height": 160, "width": 160}]
+    assert disk["action"]["units"] == ["m", "m", "m", "1"] and disk["action"]["n_execute"] == 4
+    assert disk["instructions"] == INSTR and disk["s2r_version"]
+    assert disk["inputs"]["rgb"]["shape"] == ["B", 1, 160, 160, 3]
+    # The .pt carries its own copy of the sidecar (without checksums, which it cannot contain).
+    assert load_sidecar(out / "policy.pt")["format"] == "s2r-policy/1"
+
+
+def test_deploy_module_post_processing():
+    p, s = make_policy(), spec()
+    lang = torch.randn(2, 384)
+    d = build_deploy(p, s, lang)
+    ex = example_inputs(s, 2, 5)
+    with torch.no_grad():
+        out = d(*ex)
+        rgb, proprio, instr, K, E = ex
+        small = torch.nn.functional.interpolate(
+            rgb.reshape(2, 160, 160, 3).permute(0, 3, 1, 2).float(), size=(128, 128), mode="bilinear",
+            align_corners=False, antialias=True).permute(0, 2, 3, 1).unsqueeze(1)
+        chunk = p.predict_chunk({"rgb": small, "proprio": proprio, "lang": lang[instr],
+                                 "intrinsic": K * 0.8 * torch.tensor([[1, 1, 1], [1, 1, 1], [1.25, 1.25, 1.25]]),
+                                 "extrinsic": E})
+    ref = (chunk[:, :4] * p.action_std + p.action_mean).clamp(torch.tensor(s.action_low), torch.tensor(s.action_high))
+    assert out.shape == (2, 4, 4)
+    assert torch.allclose(out, ref, atol=1e-6)
+    assert (out[..., :3].abs() <= 0.05 + 1e-7).all()
+    with pytest.raises((AssertionError, RuntimeError), match="rgb height"):
+        d(torch.zeros(1, 1, 128, 160, 3, dtype=torch.uint8), *[x[:1] for x in ex[1:]])
+
+
+def test_export_rejects_unknown_format(tmp_path):
+    with pytest.raises(S2RError, match="Unknown export format"):
+        export_policy(make_policy(), spec(), torch.randn(2, 384), tmp_path, formats=("tflite",))
+
+
+TORCH_ONLY = r"""
+import importlib.util, sys
+sys.path.append(sys.argv[1])                 # torch's site-packages only, no site hooks
+assert importlib.util.find_spec("s2r") is None, "s2r must not be importable here"
+import torch
+m = torch.jit.load(sys.argv[2])
+inp = torch.load(sys.argv[3])
+idx = m.instruction_index("push the cube")
+out = m(inp["rgb"], inp["proprio"], torch.tensor([idx]), inp["intrinsic"], inp["extrinsic"])
+torch.save({"out": out, "idx": idx}, sys.argv[4])
+print("ok")
+"""
+
+
+def test_torchscript_loads_where_only_torch_is_installed(exported, tmp_path):
+    out, side, lang, *_ = exported
+    rgb, proprio, _, K, E = example_inputs(spec(), 1, 7)
+    torch.save({"rgb": rgb, "proprio": proprio, "intrinsic": K, "extrinsic": E}, tmp_path / "in.pt")
+    site = str(Path(torch.__file__).parents[1])
+    r = subprocess.run([sys.executable, "-I", "-S", "-c", TORCH_ONLY, site, str(out / "policy.pt"),
+                        str(tmp_path / "in.pt"), str(tmp_path / "res.pt")], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr[-2000:]
+    res = torch.load(tmp_path / "res.pt")
+    assert res["idx"] == 1
+    eager = build_deploy(make_policy(), spec(), lang)
+    with torch.no_grad():
+        ref = eager(rgb, proprio, torch.tensor([1]), K, E)
+    assert (res["out"] - ref).abs().max() <= 1e-5
