@@ -1,0 +1,99 @@
+"""Waypoint-following expert shared by the per-task experts."""
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from dataclasses import dataclass
+from typing import Callable
+
+import numpy as np
+
+OPEN, CLOSED = 1.0, -1.0
+
+
+@dataclass
+class Phase:
+    """Move the TCP to ``target(state)`` with the gripper at ``grip``; the phase ends when
+    the TCP is within ``tol`` (m) and at least ``min_steps`` steps were spent in it, or after
+    ``max_steps`` (so a phase never blocks the episode)."""
+
+    name: str
+    target: Callable[[dict], np.ndarray]
+    grip: float
+    tol: float = 0.006
+    min_steps: int = 0
+    max_steps: int = 40
+    until: Callable[[dict], bool] | None = None  # extra exit condition
+
+
+class WaypointExpert(ABC):
+    """Subclasses define ``phases(spec) -> list[Phase]``."""
+
+    gain = 1.0  # fraction of the remaining error commanded per step (the PD tracks ~90% per step)
+    max_speed = 0.015  # m per 20 Hz step (0.3 m/s): well inside every arm's limits, and demos
+    # long enough (~40-60 steps) for chunked imitation to see each phase
+
+    def __init__(self, robot: str) -> None:
+        from s2r.robots import get_robot
+
+        self.spec = get_robot(robot)
+        self.layout: tuple = ()
+        self.step_bound = np.full(3, 0.02)
+
+    # ------------------------------------------------------------------ episode
+    def reset(self, env, obs: dict, info: dict) -> None:
+        base = env.unwrapped
+        self.layout = type(base).PRIVILEGED_LAYOUT
+        self.step_bound = np.minimum(np.asarray(env.action_space.high[:3], float), self.max_speed)
+        self.half = float(self.spec.cube_half_size)
+        self._phases = self.phases()
+        self._i, self._n = 0, 0
+        self._grip = OPEN
+
+    def unpack(self, obs: dict) -> dict:
+        v = np.asarray(obs["privileged"], float)
+        out, i = {}, 0
+        for name, n in self.layout:
+            out[name] = v[i:i + n] if n > 1 else float(v[i])
+            i += n
+        return out
+
+    def done(self) -> bool:
+        return self._i >= len(self._phases) - 1
+
+    def act(self, obs: dict) -> np.ndarray:
+        s = self.unpack(obs)
+        phase = self._advance(s)
+        err = phase.target(s) - s["tcp_pos"]
+        delta = np.clip(self.gain * err, -self.step_bound, self.step_bound)
+        return np.concatenate([delta, [phase.grip]]).astype(np.float32)
+
+    def _advance(self, s: dict) -> Phase:
+        while True:
+            phase = self._phases[self._i]
+            self._n += 1
+            reached = np.linalg.norm(phase.target(s) - s["tcp_pos"]) < phase.tol
+            if phase.until is not None:
+                reached = reached or phase.until(s)
+            last = self._i == len(self._phases) - 1
+            if last or not ((reached and self._n > phase.min_steps) or self._n > phase.max_steps):
+                return phase
+            self._i, self._n = self._i + 1, 0
+
+    @abstractmethod
+    def phases(self) -> list[Phase]:
+        """The task's waypoint chain."""
+
+    # ------------------------------------------------------------------ shared phase builders
+    def hover(self) -> float:
+        return max(0.06, 3 * self.half)
+
+    def grasp_phases(self, obj: str = "cube_pos") -> list[Phase]:
+        """Above the object, down around it, close."""
+        h = self.hover()
+        above = lambda s: s[obj] + np.array([0, 0, h])  # noqa: E731
+        at = lambda s: s[obj] + np.array([0, 0, -0.25 * self.half])  # noqa: E731
+        return [
+            Phase("approach", above, OPEN, tol=0.01, max_steps=40),
+            Phase("descend", at, OPEN, tol=0.005, max_steps=25),
+            Phase("close", at, CLOSED, min_steps=4, max_steps=8, tol=1.0),
+        ]

@@ -1,0 +1,84 @@
+"""Parallel demo recording: a real dataset, `s2r demos info`, and resume after kill -9."""
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from s2r.dataset import DemoDataset
+from s2r.trainers.demos import DemoConfig, record_demos
+
+CLI = [sys.executable, "-m", "s2r"]
+
+
+@pytest.fixture(scope="module")
+def small_dataset(tmp_path_factory):
+    out = tmp_path_factory.mktemp("demos") / "pick"
+    cfg = DemoConfig(task="PickCube", robot="panda", cameras="stereo", rand="L1", n=3, workers=2,
+                     image_size=(32, 32))
+    return record_demos(cfg, out, progress=False)
+
+
+def test_recorded_dataset_contents(small_dataset):
+    ds = DemoDataset.open(small_dataset.root, verify=True)
+    assert len(ds) == 3 and all(e["success"] for e in ds.infos)
+    ep = ds.episode(0)
+    T = ep.batch_size[0]
+    assert ep["obs", "cameras", "left", "rgb"].shape == (T, 32, 32, 3)
+    assert ep["obs", "cameras", "right", "intrinsic"].shape == (T, 3, 3)
+    assert ep["action"].shape == (T, 4) and ep["success"][-1]
+    assert ds.infos[0]["instruction"] and ds.infos[0]["rand"]
+    assert len(ds.seeds()) == 3
+
+
+def test_demos_info_cli(small_dataset, tmp_path):
+    video = tmp_path / "v.mp4"
+    r = subprocess.run(CLI + ["demos", "info", str(small_dataset.root), "--verify", "--video", str(video)],
+                       capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    assert "episodes  3   success 100.0%" in r.stdout
+    assert "MiB" in r.stdout
+    assert video.stat().st_size > 1000
+
+
+def test_info_on_damaged_dataset_is_clear(small_dataset, tmp_path):
+    import shutil
+
+    bad = tmp_path / "bad"
+    shutil.copytree(small_dataset.root, bad)
+    f = bad / "episodes" / "000001" / "action.memmap"
+    f.write_bytes(f.read_bytes()[:7])
+    r = subprocess.run(CLI + ["demos", "info", str(bad)], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 2
+    assert "damaged" in r.stderr and "000001" in r.stderr
+
+
+def test_killed_recording_resumes(tmp_path):
+    out = tmp_path / "ds"
+    cmd = CLI + ["demos", "--env", "PickCube", "--robot", "panda", "--cameras", "front", "--rand", "L0",
+                 "-n", "6", "--size", "32", "--out", str(out)]
+    p = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+    deadline = time.time() + 240
+    while time.time() < deadline:
+        idx = out / "index.json"
+        if idx.exists() and len(json.loads(idx.read_text())["episodes"]) >= 2:
+            break
+        time.sleep(0.5)
+    else:
+        p.kill()
+        pytest.fail("recording produced no episodes in time")
+    os.killpg(p.pid, signal.SIGKILL)
+    p.wait()
+    before = DemoDataset.open(out, verify=True)
+    n_before, seeds_before = len(before), before.seeds()
+    assert 2 <= n_before < 6
+    r = subprocess.run(cmd, capture_output=True, text=True, timeout=400)
+    assert r.returncode == 0, r.stderr[-2000:]
+    after = DemoDataset.open(out, verify=True)
+    assert len(after) == 6
+    assert seeds_before <= after.seeds() and len(after.seeds()) == 6
+    assert not [p for p in (out / "episodes").iterdir() if p.name.startswith(".tmp")]
