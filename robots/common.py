@@ -13,6 +13,7 @@ Every s2r agent has the same action semantics (see ``docs/robots.md``):
 from __future__ import annotations
 
 import json
+import math
 from copy import deepcopy
 from dataclasses import dataclass
 from pathlib import Path
@@ -52,6 +53,85 @@ def asset_info(robot: str) -> dict:
 
 
 # --------------------------------------------------------------------------------------------- #
+# IK that respects the joint limits (CPU)
+# --------------------------------------------------------------------------------------------- #
+def _quat_to_rotvec(q) -> np.ndarray:
+    w, v = float(q[0]), np.asarray(q[1:], dtype=np.float64)
+    if w < 0:
+        w, v = -w, -v
+    n = float(np.linalg.norm(v))
+    if n < 1e-12:
+        return 2.0 * v
+    return v * (2.0 * math.atan2(n, w) / n)
+
+
+def clamped_ik(pmodel, link_index: int, pose, initial_qpos, active_qmask, lower, upper,
+               eps: float = 1e-5, max_iterations: int = 40, damp: float = 1e-4, max_step: float = 0.3):
+    """Damped least squares IK projected onto the joint limits after every step.
+
+    SAPIEN's ``PinocchioModel.compute_inverse_kinematics`` (what ManiSkill's CPU EE controllers
+    call) ignores joint limits, and ManiSkill discards the result unless it converged. On the
+    6-DoF arms that means: targets whose exact solution lies past a limit (PIPER's wrist is only
+    +-70 deg) come back out of range, PhysX clamps the joint, the TCP goes somewhere else and
+    the next target is taken from there; targets slightly out of reach freeze the arm. Here the
+    iterate never leaves the limits, and the best limit-respecting solution is returned with
+    its error so the caller can move as close as it can. ``pose`` is the link's target in the
+    model's base frame; joint vectors are in the model's (SAPIEN) joint order.
+    Returns ``(qpos, converged, error_norm)``.
+    """
+    lo = np.asarray(lower, dtype=np.float64)
+    hi = np.asarray(upper, dtype=np.float64)
+    mask = np.asarray(active_qmask, dtype=np.float64)
+    q = np.clip(np.asarray(initial_qpos, dtype=np.float64), lo, hi)
+    p_des = np.asarray(pose.p, dtype=np.float64)
+    best_q, best_err, converged = q.copy(), np.inf, False
+    for _ in range(max_iterations):
+        pmodel.compute_forward_kinematics(q)
+        cur = pmodel.get_link_pose(link_index)
+        e = np.concatenate([p_des - np.asarray(cur.p), _quat_to_rotvec((pose * cur.inv()).q)])
+        n = float(np.linalg.norm(e))
+        if n < best_err:
+            best_err, best_q = n, q.copy()
+        if n < eps:
+            converged = True
+            break
+        Jb = pmodel.compute_single_link_local_jacobian(q, link_index)  # body frame, [v; w]
+        R = cur.to_transformation_matrix()[:3, :3]
+        J = np.vstack([R @ Jb[:3], R @ Jb[3:]]) * mask[None, :]
+        dq = J.T @ np.linalg.solve(J @ J.T + damp * np.eye(6), e)
+        step = float(np.max(np.abs(dq)))
+        if step > max_step:
+            dq *= max_step / step
+        q = np.clip(q + dq, lo, hi)
+    return best_q, converged, best_err
+
+
+class LimitedKinematics:
+    """Drop-in for ManiSkill's CPU ``Kinematics.compute_ik`` using :func:`clamped_ik`."""
+
+    def __init__(self, base):
+        self.__dict__.update(base.__dict__)
+        self._base = base
+        if not self.use_gpu_ik:
+            lim = self.articulation.get_qlimits()[0].cpu().numpy()[self.pmodel_active_joint_indices.cpu().numpy()]
+            self.lower, self.upper = lim[:, 0], lim[:, 1]
+        self.last_error = None
+
+    def compute_ik(self, pose, q0, is_delta_pose=False, current_pose=None, solver_config=None):
+        if self.use_gpu_ik:
+            return self._base.compute_ik(pose, q0, is_delta_pose, current_pose, solver_config)
+        q0 = q0[:, self.pmodel_active_joint_indices]
+        out = []
+        for b in range(q0.shape[0]):
+            sp = pose.sp if q0.shape[0] == 1 else Pose.create(pose.raw_pose[b:b + 1]).sp
+            q, _ok, err = clamped_ik(self.pmodel, self.end_link_idx, sp, q0[b].cpu().numpy(),
+                                     self.qmask.cpu().numpy(), self.lower, self.upper)
+            self.last_error = err
+            out.append(q[self.pmodel_controlled_joint_indices.cpu().numpy()])
+        return common.to_tensor(np.stack(out), device=self.device).float()
+
+
+# --------------------------------------------------------------------------------------------- #
 # controllers: clip un-normalised SI actions to the action space; axis-angle EE rotation
 # --------------------------------------------------------------------------------------------- #
 def _clip_to_space(ctrl, action: torch.Tensor) -> torch.Tensor:
@@ -73,6 +153,10 @@ class ClippedJointPosControllerConfig(PDJointPosControllerConfig):
 
 
 class ClippedEEPosController(PDEEPosController):
+    def _initialize_joints(self):
+        super()._initialize_joints()
+        self.kinematics = LimitedKinematics(self.kinematics)
+
     def _preprocess_action(self, action):
         action = super()._preprocess_action(action)
         return action if self._normalize_action else _clip_to_space(self, action)
@@ -85,6 +169,10 @@ class ClippedEEPosControllerConfig(PDEEPosControllerConfig):
 
 class AxisAngleEEPoseController(PDEEPoseController):
     """EE delta pose: (dx, dy, dz) m in the base frame + axis-angle (rad) about the TCP, base-aligned."""
+
+    def _initialize_joints(self):
+        super()._initialize_joints()
+        self.kinematics = LimitedKinematics(self.kinematics)
 
     def _preprocess_action(self, action):
         action = super()._preprocess_action(action)
@@ -124,6 +212,7 @@ class S2RAgent(BaseAgent):
     finger_open_axes: ClassVar[tuple[tuple[float, float, float], ...]] = ((0, 1, 0), (0, -1, 0))
     gripper_open: ClassVar[float] = 0.04            # m per finger, fully open
     gripper_closed: ClassVar[float] = 0.0           # m per finger, fully closed (drive target)
+    finger_contact_q: ClassVar[float] = 0.0         # finger joint value at which the pads meet
     ee_link_name: ClassVar[str] = "tcp"
     rest_qpos: ClassVar[Sequence[float]] = ()
 
@@ -221,7 +310,7 @@ class S2RAgent(BaseAgent):
 
     @property
     def gripper_opening(self) -> torch.Tensor:
-        """Total finger opening in metres (sum of both finger joints)."""
+        """Gap between the finger pads in metres."""
         q = self.robot.get_qpos()
         idx = [self.robot.active_joints_map[n].active_index[0] for n in self.gripper_joint_names]
-        return q[..., idx[0]] + q[..., idx[1]]
+        return q[..., idx[0]] + q[..., idx[1]] - 2 * self.finger_contact_q

@@ -85,16 +85,16 @@ def test_ee_delta_pos_moves_in_si_units(name, sandbox):
     agent = env.unwrapped.agent
     p0 = agent.tcp_pose.p[0].numpy().copy()
     for _ in range(10):
-        env.step(np.array([0.01, -0.005, 0.004, 1.0], np.float32))
+        env.step(np.array([0.005, -0.003, -0.003, 1.0], np.float32))
     for _ in range(5):
         env.step(np.array([0, 0, 0, 1.0], np.float32))
     d = agent.tcp_pose.p[0].numpy() - p0
     # each step moves the TCP by the commanded delta (relative to its current pose), ~90% tracked
     # within the step by the PD drives
-    np.testing.assert_allclose(d, [0.10, -0.05, 0.04], rtol=0.2, atol=0.004)
+    np.testing.assert_allclose(d, [0.05, -0.03, -0.03], rtol=0.2, atol=0.004)
     # out-of-bounds actions are clipped to the documented bound (0.05 m per step)
     p1 = agent.tcp_pose.p[0].numpy().copy()
-    env.step(np.array([0, 0, -0.5, 1.0], np.float32))
+    env.step(np.array([0, 0.5, 0, 1.0], np.float32))
     for _ in range(3):
         env.step(np.array([0, 0, 0, 1.0], np.float32))
-    assert agent.tcp_pose.p[0, 2].item() - p1[2] == pytest.approx(-0.05, abs=0.012)
+    assert agent.tcp_pose.p[0, 1].item() - p1[1] == pytest.approx(0.05, abs=0.012)
