@@ -1,0 +1,132 @@
+"""record -> eval-log on real simulator rollouts: a log of the policy's own actions scores ~0
+error, an expert log does not; ROS 2 logs read through a topic map give the same answer; every
+mismatch between log and policy is a clear S2RError."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from s2r.cli import main
+from s2r.errors import S2RError
+from s2r.export.eval_log import EvalOptions, action_metrics, evaluate_logs, gripper_events
+from s2r.export.mcap_log import CameraSpec, EpisodeInfo, EpisodeWriter
+from s2r.export.record import RecordOptions, interface, record
+from s2r.export.runtime import ExportedPolicy
+
+STEPS = 12
+
+
+@pytest.fixture(scope="module")
+def setup(tmp_path_factory):
+    from s2r.envs.make import make_env
+    from s2r.export.from_run import export_for_env
+    from s2r.trainers.policies import build_policy
+
+    root = tmp_path_factory.mktemp("evallog")
+    env = make_env("PickCube", "panda", "front", "L0")
+    obs, _ = env.reset(seed=0)
+    iface = interface(env, obs)
+    torch.manual_seed(0)
+    pcfg = {"cameras": ["front"], "image_size": [128, 128], "proprio_dim": int(obs["proprio"].shape[0]),
+            "action_dim": 4, "chunk": 8, "encoder_channels": [8, 16, 32, 32], "d_model": 64, "head_layers": 1}
+    export_for_env(build_policy("chunk_vla", pcfg).eval(), pcfg, iface, root / "export", 4, ("torchscript",),
+                   log=lambda s: None)
+    policy = ExportedPolicy(root / "export" / "policy.pt")
+    own = record(root / "own", RecordOptions(image_format="png", max_steps=STEPS), policy=policy, env=env, log=lambda s: None)
+    ros = record(root / "ros", RecordOptions(image_format="png", max_steps=STEPS, log_format="ros2"), policy=policy,
+                 env=env, log=lambda s: None)
+    expert = record(root / "expert", RecordOptions(image_format="jpeg", max_steps=STEPS), env=env, log=lambda s: None)
+    env.close()
+    return {"root": root, "policy": root / "export" / "policy.pt", "own": own[0], "ros": ros[0],
+            "expert": expert[0], "side": policy.sidecar}
+
+
+def test_own_actions_score_zero_error(setup, tmp_path):
+    r = evaluate_logs(setup["policy"], [setup["own"]], tmp_path, log=lambda s: None)
+    m = r["overall"]
+    assert m["frames"] == STEPS and r["logs"][setup["own"].name]["query_mode"] == "chunk"
+    assert m["mse_all"] < 1e-10 and max(m["mae"]) < 1e-5
+    assert m["gripper_acc"] == 1.0 and m["fps"] > 0
+    assert r["logs"][setup["own"].name]["queries"] == STEPS // 4   # chunk replay: one query per 4 actions
+    report = (tmp_path / "report.md").read_text()
+    assert "| ALL |" in report and "gripper_acc" in report
+    assert (tmp_path / "plots" / f"{setup['own'].stem}.png").stat().st_size > 1000
+    assert (tmp_path / "metrics.csv").read_text().count("\n") == 3
+
+
+def test_expert_log_scores_nonzero_error(setup, tmp_path):
+    m = evaluate_logs(setup["policy"], [setup["expert"]], tmp_path, log=lambda s: None)["overall"]
+    assert m["frames"] == STEPS and m["mse_all"] > 1e-4 and m["queries"] == STEPS
+
+
+def test_ros2_log_through_topic_map_matches_s2r_log(setup, tmp_path):
+    yaml_file = tmp_path / "map.yaml"
+    yaml_file.write_text("image.front: /camera/front/image_raw\ncalibration.front: /camera/front/camera_info\n"
+                         "joint_states: /joint_states\naction: /action\ninstruction: /instruction\ntf: /tf\n")
+    ros = evaluate_logs(setup["policy"], [setup["ros"]], tmp_path / "a",
+                        EvalOptions(topics_yaml=str(yaml_file)), log=lambda s: None)["overall"]
+    ours = evaluate_logs(setup["policy"], [setup["own"]], tmp_path / "b", EvalOptions(query="every"),
+                         log=lambda s: None)["overall"]
+    assert ros["frames"] == ours["frames"] == STEPS
+    assert abs(ros["mse_all"] - ours["mse_all"]) < 1e-9
+    # Re-querying every step (no chunk index in a ROS 2 log) is not what the policy executed.
+    assert ours["mse_all"] > 0
+
+
+def _synthetic(path, side, cams=("front",), hw=(128, 128), action_dim=4):
+    info = EpisodeInfo("panda", "PickCube", "pd_ee_delta_pos", ["m"] * 3 + ["1"], 20.0, side["joint_names"],
+                       [CameraSpec(c, hw[1], hw[0], np.eye(3), np.eye(4)) for c in cams])
+    w = EpisodeWriter(path, info, image_format="png")
+    for i in range(3):
+        w.write_step(10**18 + i * 5 * 10**7, {c: np.zeros((*hw, 3), np.uint8) for c in cams}, np.zeros(9),
+                     np.zeros(9), np.zeros(action_dim), tcp_pose=np.eye(4))
+    w.write_instruction(10**18, side["instructions"][0])
+    w.close(False)
+    return path
+
+
+def test_wrong_image_size(setup, tmp_path):
+    log = _synthetic(tmp_path / "small.mcap", setup["side"], hw=(64, 80))
+    with pytest.raises(S2RError, match=r"delivers 80x64 images, but policy.pt expects 128x128"):
+        evaluate_logs(setup["policy"], [log], tmp_path / "r", log=lambda s: None)
+
+
+def test_different_camera_names(setup, tmp_path):
+    log = _synthetic(tmp_path / "stereo.mcap", setup["side"], cams=("left", "right"))
+    with pytest.raises(S2RError, match=r"camera 'front'.*Cameras in this log: left, right"):
+        evaluate_logs(setup["policy"], [log], tmp_path / "r", log=lambda s: None)
+
+
+def test_action_dimension_mismatch(setup, tmp_path):
+    log = _synthetic(tmp_path / "a7.mcap", setup["side"], action_dim=7)
+    with pytest.raises(S2RError, match=r"records 7-D actions but policy.pt outputs 4-D"):
+        evaluate_logs(setup["policy"], [log], tmp_path / "r", log=lambda s: None)
+
+
+def test_cli_reports_truncated_log_and_missing_topic(setup, tmp_path, capsys):
+    data = setup["expert"].read_bytes()
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(data[: len(data) // 2])
+    rc = main(["eval-log", str(setup["policy"]), str(cut), "--out", str(tmp_path / "r")])
+    err = capsys.readouterr().err
+    assert rc == 2 and "truncated or corrupt" in err and "could be read" in err
+    rc = main(["eval-log", str(setup["policy"]), str(setup["expert"]), "--out", str(tmp_path / "r"),
+               "--topic", "joint_states=/joints"])
+    err = capsys.readouterr().err
+    assert rc == 2 and "'/joints'" in err and "/robot/joint_states" in err
+
+
+def test_unknown_instruction_is_an_error(setup, tmp_path):
+    with pytest.raises(S2RError, match="is not baked into policy.pt"):
+        evaluate_logs(setup["policy"], [setup["own"]], tmp_path, EvalOptions(instruction="dance"), log=lambda s: None)
+
+
+def test_metrics_on_known_arrays():
+    rec = np.array([[0.01, 0, 0, 1], [0.01, 0, 0, 1], [0, 0.01, 0, -1], [0, 0, 0, -1], [0, 0, 0.01, 1]])
+    pred = np.array([[0.01, 0, 0, 1], [-0.01, 0, 0, 1], [0, 0.01, 0, 1], [0, 0, 0, -1], [0, 0, 0.01, 1]])
+    m = action_metrics(pred, rec, "pd_ee_delta_pos", EvalOptions(gripper_window=0))
+    assert m["moving_frames"] == 4 and m["direction_acc"] == 0.75
+    assert list(gripper_events(rec[:, -1])) == [2, 4]
+    assert m["gripper_acc"] == 0.8 and m["gripper_acc_events"] == 0.5
+    assert np.isclose(m["mse"][0], 0.02 ** 2 / 5) and np.isclose(m["ci_mse"], 4 / 8)
