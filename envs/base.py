@@ -1,0 +1,400 @@
+"""Shared tabletop task: robot placement from its RobotSpec, low-poly scene, camera rig,
+per-episode randomization (levels L0-L3 + transfer noise) and the s2r observation dict.
+
+Subclasses (one file per task) add objects (`_load_objects`), place them
+(`_place_objects`), and define `evaluate`, `compute_dense_reward`, `privileged` and
+`INSTRUCTIONS`. Nothing per episode calls `reconfigure`: colours, textures, PBR values,
+distractors, camera poses/intrinsics and lights are updated in place.
+"""
+from __future__ import annotations
+
+import math
+from typing import Any, ClassVar
+
+import numpy as np
+import sapien
+import torch
+
+from mani_skill.envs.sapien_env import BaseEnv
+from mani_skill.sensors.camera import CameraConfig
+from mani_skill.utils.structs.pose import Pose
+
+from s2r.domain_rand import get_level, sample_draw
+from s2r.domain_rand.transfer import TransferConfig, TransferState, parse_transfer
+from s2r.envs import scene as S
+from s2r.envs.cameras import RIGS, CamSpec, StructuredLightNoise, intrinsic_from_fov, look_at_matrix, sgbm_depth, workspace_frame
+from s2r.robots import get_robot
+
+TABLE_HEIGHT = 0.75  # m, floor is at z = -TABLE_HEIGHT
+N_LIGHTS = 3
+
+
+class Marker:
+    """A visual-only entity with a world position readable as a batch-1 tensor."""
+
+    def __init__(self, entity: sapien.Entity, material: sapien.render.RenderMaterial) -> None:
+        self.entity, self.material = entity, material
+        self._p = torch.zeros((1, 3))
+
+    def set_position(self, xyz) -> None:
+        self._p = torch.tensor([[float(v) for v in xyz]], dtype=torch.float32)
+        self.entity.set_pose(sapien.Pose(self._p[0].tolist()))
+
+    @property
+    def p(self) -> torch.Tensor:
+        return self._p
+
+
+class S2RTabletopEnv(BaseEnv):
+    TASK: ClassVar[str] = ""
+    INSTRUCTIONS: ClassVar[tuple[str, ...]] = ()
+    EPISODE_STEPS: ClassVar[int] = 100
+    PRIVILEGED_LAYOUT: ClassVar[tuple[tuple[str, int], ...]] = ()
+    SUPPORTED_REWARD_MODES = ("normalized_dense", "dense", "sparse", "none")
+    MAX_REWARD: ClassVar[float] = 1.0
+
+    def __init__(self, *args, robot: str = "panda", cameras: str = "front", rand: str = "L0",
+                 image_size: tuple[int, int] = (128, 128), transfer: Any = None,
+                 stereo_baseline: float = 0.06, stereo_depth: str = "none", depth_noise: bool = True,
+                 **kwargs):
+        self.robot_spec = get_robot(robot)
+        self.rig = RIGS.get(cameras)
+        self.level = get_level(rand)
+        self.image_hw = (int(image_size[0]), int(image_size[1]))
+        self.transfer_cfg: TransferConfig = parse_transfer(transfer)
+        self.stereo_baseline = float(stereo_baseline)
+        if stereo_depth not in ("none", "sgbm", "sim"):
+            from s2r.errors import unknown_name
+            raise unknown_name("stereo depth mode", stereo_depth, ["none", "sgbm", "sim"])
+        self.stereo_depth = stereo_depth
+        self.depth_noise = StructuredLightNoise() if depth_noise else None
+        origin, rot, scale = workspace_frame(self.robot_spec.base_xyz, self.robot_spec.spawn_center_xy)
+        self.ws_origin, self.ws_rot, self.ws_scale = origin, rot, scale
+        self.draw: dict[str, Any] = {}
+        self.instruction_index = 0
+        self._transfer = TransferState(self.transfer_cfg)
+        kwargs.setdefault("enhanced_determinism", True)  # every reset gets a fresh episode seed
+        super().__init__(*args, robot_uids=self.robot_spec.agent_uid, **kwargs)
+
+    # ------------------------------------------------------------------ geometry helpers
+    @property
+    def cube_half(self) -> float:
+        return float(self.robot_spec.cube_half_size)
+
+    def spawn_to_world(self, uv) -> np.ndarray:
+        """Spawn-box units (-1..1) -> world xy."""
+        c = np.asarray(self.robot_spec.spawn_center_xy, float)
+        h = np.asarray(self.robot_spec.spawn_half_extent_xy, float)
+        return c + np.asarray(uv, float) * h
+
+    def ws_to_world(self, p) -> np.ndarray:
+        return self.ws_origin + self.ws_rot @ (np.asarray(p, float) * self.ws_scale)
+
+    # ------------------------------------------------------------------ loading
+    def _load_agent(self, options: dict):
+        super()._load_agent(options, sapien.Pose(p=list(self.robot_spec.base_xyz)))
+
+    def _load_scene(self, options: dict):
+        self._build_room()
+        self._load_objects()
+        self._object_materials = [(a, S.render_materials(a._objs[0]), rgb) for a, rgb in self._colored_objects()]
+        self._build_distractors()
+        self._joint_drive0 = [(j, float(j._objs[0].stiffness), float(j._objs[0].damping),
+                               float(j._objs[0].force_limit)) for j in self.agent.robot.active_joints]
+
+    def _build_room(self) -> None:
+        base = np.asarray(self.robot_spec.base_xyz, float)
+        c = self.ws_origin
+        x0, x1 = min(base[0], c[0]) - 0.35, max(base[0], c[0]) + 0.45 * max(self.ws_scale, 0.6) + 0.25
+        hy = 0.7
+        self.table = self._static_box("table", [(x1 - x0) / 2, hy, 0.02], [(x0 + x1) / 2, c[1], -0.02], collision=True)
+        self.floor = self._static_box("floor", [3.0, 3.0, 0.01], [c[0], c[1], -TABLE_HEIGHT - 0.01], collision=False)
+        # background walls behind the robot and on the far side (what front and side cameras see)
+        back = self.ws_to_world((-1.6, 0.0, 0.0))
+        side = self.ws_to_world((0.0, 1.6, 0.0))
+        yaw = math.atan2(self.ws_rot[1, 0], self.ws_rot[0, 0])
+        self.wall_back = self._static_box("wall_back", [0.02, 2.5, 1.2], [back[0], back[1], 0.2], collision=False, yaw=yaw)
+        self.wall_side = self._static_box("wall_side", [2.5, 0.02, 1.2], [side[0], side[1], 0.2], collision=False, yaw=yaw)
+        self._surfaces = {
+            "table": S.render_materials(self.table._objs[0]),
+            "floor": S.render_materials(self.floor._objs[0]),
+            "background": S.render_materials(self.wall_back._objs[0]) + S.render_materials(self.wall_side._objs[0]),
+        }
+
+    def _static_box(self, name: str, half, pos, collision: bool, yaw: float = 0.0):
+        b = self.scene.create_actor_builder()
+        mat = sapien.render.RenderMaterial(base_color=[0.6, 0.6, 0.6, 1.0], roughness=0.7)
+        b.add_box_visual(half_size=half, material=mat)
+        if collision:
+            b.add_box_collision(half_size=half)
+        q = [math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2)]
+        b.initial_pose = sapien.Pose(p=list(map(float, pos)), q=q)
+        return b.build_static(name=name) if collision else b.build_kinematic(name=name)
+
+    def build_cube(self, name: str, half: float, rgb, body: str = "dynamic"):
+        b = self.scene.create_actor_builder()
+        mat = sapien.render.RenderMaterial(base_color=[*rgb, 1.0], roughness=0.6)
+        b.add_box_visual(half_size=[half] * 3, material=mat)
+        if body == "dynamic":
+            b.add_box_collision(half_size=[half] * 3)
+        b.initial_pose = sapien.Pose(p=[0.0, 0.0, half])
+        return b.build(name=name) if body == "dynamic" else b.build_kinematic(name=name)
+
+    def build_marker(self, name: str, shape: str, half_size, rgb) -> "Marker":
+        """Visual-only low-poly marker (goal point / target disc / region), not a physics body."""
+        mat = sapien.render.RenderMaterial(base_color=[*rgb, 1.0], roughness=0.9)
+        comp = sapien.render.RenderBodyComponent()
+        comp.attach(S.mesh_render_shape(shape, mat, half_size))
+        ent = sapien.Entity()
+        ent.name = name
+        ent.add_component(comp)
+        self.scene.sub_scenes[0].add_entity(ent)
+        return Marker(ent, mat)
+
+    def _build_distractors(self) -> None:
+        """Distractors are visual-only entities (no physics, no reconfigure): each episode
+        removes the previous ones and adds the drawn low-poly meshes at the drawn size."""
+        self._distractors: list[sapien.Entity] = []
+
+    def _set_distractors(self, draw: dict) -> None:
+        sub = self.scene.sub_scenes[0]
+        for ent in self._distractors:
+            sub.remove_entity(ent)
+        self._distractors = []
+        hext = max(self.robot_spec.spawn_half_extent_xy)
+        for i in range(int(draw["distractors.count"])):
+            shape, size = draw["distractors.shape"][i], float(draw["distractors.size"][i])
+            ang, rad = draw["distractors.polar"][i]
+            xy = np.asarray(self.robot_spec.spawn_center_xy) + rad * hext * np.array([math.cos(ang), math.sin(ang)])
+            mat = sapien.render.RenderMaterial(base_color=[*draw["distractors.rgb"][i], 1.0], roughness=0.6)
+            comp = sapien.render.RenderBodyComponent()
+            comp.attach(S.mesh_render_shape(shape, mat, size))
+            ent = sapien.Entity()
+            ent.name = f"distractor_{i}_{shape}"
+            ent.add_component(comp)
+            ent.set_pose(sapien.Pose([float(xy[0]), float(xy[1]), size], [math.cos(ang / 2), 0, 0, math.sin(ang / 2)]))
+            sub.add_entity(ent)
+            self._distractors.append(ent)
+
+    def _load_lighting(self, options: dict):
+        sub = self.scene.sub_scenes[0]
+        self._lights = []
+        for i in range(N_LIGHTS):
+            ent = sapien.Entity()
+            ent.name = f"s2r_light_{i}"
+            light = sapien.render.RenderDirectionalLightComponent()
+            light.shadow = False  # shadow maps cost ~5 ms per light per frame on lavapipe
+            ent.add_component(light)
+            light.color = [0.0, 0.0, 0.0]
+            sub.add_entity(ent)
+            self._lights.append(light)
+        sub.render_system.ambient_light = [0.3, 0.3, 0.3]
+
+    # ------------------------------------------------------------------ cameras
+    @property
+    def _default_sensor_configs(self):
+        h, w = self.image_hw
+        out = []
+        for cam in self.rig.cameras:
+            pose = sapien.Pose(self._camera_matrix(cam, {})) if cam.mount == "static" else sapien.Pose(self._wrist_matrix(cam, {}))
+            mount = self.agent.tcp if cam.mount == "wrist" else None
+            out.append(CameraConfig(cam.name, pose, w, h, math.radians(cam.fovy_deg), 0.01, 10.0,
+                                    mount=mount, shader_pack="minimal"))
+        return out
+
+    @property
+    def _default_human_render_camera_configs(self):
+        front = next(c for c in RIGS.get("front").cameras)
+        return CameraConfig("render_camera", sapien.Pose(self._camera_matrix(front, {})), 256, 256,
+                            math.radians(front.fovy_deg), 0.01, 10.0, shader_pack="minimal")
+
+    def _camera_matrix(self, cam: CamSpec, draw: dict) -> np.ndarray:
+        eye = self.ws_to_world(cam.eye) + np.asarray(draw.get("camera.eye_offset", (0, 0, 0)))
+        target = self.ws_to_world(cam.target) + np.asarray(draw.get("camera.target_offset", (0, 0, 0)))
+        m = look_at_matrix(eye, target, roll=float(draw.get("camera.roll", 0.0)))
+        if cam.stereo_offset:
+            # OpenCV +x (image right) is SAPIEN -y (camera left axis)
+            m[:3, 3] -= m[:3, 1] * cam.stereo_offset * self.stereo_baseline
+        return m
+
+    def _wrist_matrix(self, cam: CamSpec, draw: dict) -> np.ndarray:
+        eye = np.asarray(cam.eye, float) + np.asarray(draw.get("wrist.offset", (0, 0, 0)))
+        tilt = float(draw.get("wrist.tilt", 0.0))
+        target = np.asarray(cam.target, float) + np.array([math.sin(tilt) * 0.1, 0.0, 0.0])
+        return look_at_matrix(eye, target, up=np.array([-1.0, 0.0, 0.0]))
+
+    def _apply_camera_draw(self, draw: dict) -> None:
+        h, w = self.image_hw
+        fov_scale = float(draw.get("camera.fov_scale", 1.0))
+        pp = np.asarray(draw.get("camera.principal_offset", (0.0, 0.0))) * (w / 128.0)
+        for cam in self.rig.cameras:
+            rc = self._sensors[cam.name].camera
+            if cam.mount == "static":
+                rc.set_local_pose(sapien.Pose(self._camera_matrix(cam, draw)))
+            else:
+                rc.set_local_pose(sapien.Pose(self._wrist_matrix(cam, draw)))
+            k = intrinsic_from_fov(cam.fovy_deg, w, h)
+            s = fov_scale if cam.mount == "static" else 1.0
+            off = pp if cam.mount == "static" else np.zeros(2)
+            rc.set_focal_lengths(float(k[0, 0] * s), float(k[1, 1] * s))
+            rc.set_principal_point(float(k[0, 2] + off[0]), float(k[1, 2] + off[1]))
+
+    # ------------------------------------------------------------------ episodes
+    def _initialize_episode(self, env_idx: torch.Tensor, options: dict):
+        seed = int(self._episode_seed[0])
+        draw = sample_draw(self.level, seed)
+        self._transfer.begin_episode(draw, seed)
+        self.draw = draw
+        self.instruction_index = int(draw["instruction"]) % len(self.INSTRUCTIONS)
+        self._noise_rng = np.random.default_rng([seed & 0xFFFFFFFF, 17])
+        self._reset_robot(draw)
+        self._place_objects(draw)
+        self._apply_visual_draw(draw)
+        self._apply_camera_draw(draw)
+        self._apply_lights(draw)
+        self._apply_physics(draw)
+
+    def _reset_robot(self, draw: dict) -> None:
+        qpos = np.asarray(self.robot_spec.rest_qpos, float).copy()
+        dof = self.robot_spec.arm_dof
+        qpos[:dof] += np.asarray(draw["robot.qpos_noise"][:dof])
+        robot = self.agent.robot
+        robot.set_qpos(torch.tensor(qpos, dtype=torch.float32)[None])
+        robot.set_qvel(torch.zeros((1, len(qpos))))
+        robot.set_pose(sapien.Pose(p=list(self.robot_spec.base_xyz)))
+
+    def _apply_visual_draw(self, draw: dict) -> None:
+        rough, metal, spec = draw["material.roughness"], draw["material.metallic"], draw["material.specular"]
+        seed = int(draw["seed"])
+        for i, name in enumerate(("table", "floor", "background")):
+            for m in self._surfaces[name]:
+                S.set_surface(m, draw[f"{name}.rgb"], draw[f"{name}.texture"], seed + i, rough, metal, spec)
+        for _, mats, base in self._object_materials:
+            rgb = S.hsv_color(base, draw["object.hue_shift"], draw["object.saturation"], draw["object.value"])
+            for m in mats:
+                S.set_surface(m, rgb, "none", 0, rough, metal, spec)
+        self._set_distractors(draw)
+
+    def _apply_lights(self, draw: dict) -> None:
+        n = int(draw["light.count"])
+        for i, light in enumerate(self._lights):
+            if i >= n:
+                light.color = [0.0, 0.0, 0.0]
+                continue
+            d = S.light_direction(draw["light.azimuth"][i], draw["light.elevation"][i])
+            light.color = (S.kelvin_to_rgb(draw["light.temperature"][i]) * draw["light.intensity"][i]).tolist()
+            light.entity.set_pose(sapien.Pose([0, 0, 1.0], sapien.math.shortest_rotation([1, 0, 0], d)))
+        a = float(draw["light.ambient"])
+        self.scene.sub_scenes[0].render_system.ambient_light = [a, a, a]
+
+    def _apply_physics(self, draw: dict) -> None:
+        cfg = self.transfer_cfg
+        for a in self._physics_objects():
+            body = a._objs[0].find_component_by_type(sapien.physx.PhysxRigidDynamicComponent)
+            if body is None:
+                continue
+            if not hasattr(a, "_s2r_mass0"):
+                a._s2r_mass0 = float(body.mass)
+            body.mass = a._s2r_mass0 * float(draw.get("transfer.mass_scale", 1.0))
+            mu = float(draw.get("transfer.friction", 0.3 if cfg.physics else -1))
+            if mu > 0:
+                mat = sapien.physx.PhysxMaterial(mu, mu, 0.0)
+                for shape in body.collision_shapes:
+                    shape.physical_material = mat
+        ks, kd = float(draw.get("transfer.stiffness_scale", 1.0)), float(draw.get("transfer.damping_scale", 1.0))
+        for j, k0, d0, f0 in self._joint_drive0:
+            j.set_drive_properties(k0 * ks, d0 * kd, f0)
+
+    # ------------------------------------------------------------------ task hooks
+    def _load_objects(self) -> None:
+        raise NotImplementedError
+
+    def _place_objects(self, draw: dict) -> None:
+        raise NotImplementedError
+
+    def _colored_objects(self) -> list[tuple[Any, tuple[float, float, float]]]:
+        """(actor, nominal rgb) whose colour L1 jitters."""
+        return []
+
+    def _physics_objects(self) -> list[Any]:
+        return []
+
+    def privileged(self, info: dict) -> torch.Tensor:
+        """Simulator state for experts / critic; layout in PRIVILEGED_LAYOUT (docs/envs.md)."""
+        raise NotImplementedError
+
+    @property
+    def instruction(self) -> str:
+        return self.INSTRUCTIONS[self.instruction_index]
+
+    def compute_normalized_dense_reward(self, obs: Any, action: torch.Tensor, info: dict):
+        return self.compute_dense_reward(obs=obs, action=action, info=info) / self.MAX_REWARD
+
+    def arm_qvel(self) -> torch.Tensor:
+        return self.agent.robot.get_qvel()[..., : self.robot_spec.arm_dof]
+
+    def place_actor(self, actor, xy, z: float, yaw: float = 0.0) -> None:
+        q = [math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2)]
+        actor.set_pose(Pose.create_from_pq(torch.tensor([[float(xy[0]), float(xy[1]), float(z)]]), torch.tensor([q])))
+        if hasattr(actor, "set_linear_velocity") and actor.px_body_type == "dynamic":
+            actor.set_linear_velocity(torch.zeros((1, 3)))
+            actor.set_angular_velocity(torch.zeros((1, 3)))
+
+    # ------------------------------------------------------------------ stepping / obs
+    def step(self, action):
+        action = self._transfer.action(action, self.single_action_space)
+        return super().step(action)
+
+    def proprio(self) -> torch.Tensor:
+        qpos = self.agent.robot.get_qpos()
+        qvel = self.agent.robot.get_qvel()
+        base = self.agent.robot.pose
+        tcp_base = (base.inv() * self.agent.tcp_pose).p
+        n_grip = qpos.shape[1] - self.robot_spec.arm_dof
+        opening = qpos[:, -n_grip:].abs().sum(dim=1, keepdim=True) if n_grip else torch.zeros((1, 1))
+        p = torch.cat([qpos, qvel, tcp_base, opening], dim=1).float()
+        return self._transfer.proprio(p)
+
+    def _common_obs(self, info: dict) -> dict:
+        return dict(proprio=self.proprio(), privileged=self.privileged(info).float(),
+                    instruction_id=torch.tensor([self.instruction_index], dtype=torch.int64))
+
+    def _get_obs_state_dict(self, info: dict):
+        return self._common_obs(info)
+
+    def _get_obs_with_sensor_data(self, info: dict, apply_texture_transforms: bool = True) -> dict:
+        obs = self._common_obs(info)
+        obs["cameras"] = self.render_rig()
+        return obs
+
+    def render_rig(self) -> dict[str, dict[str, torch.Tensor]]:
+        """Render only the rig's cameras and build rgb / depth (m) / intrinsic / extrinsic."""
+        for obj in self._hidden_objects:
+            obj.hide_visual()
+        self.scene.update_render(update_sensors=True, update_human_render_cameras=False)
+        out: dict[str, dict[str, torch.Tensor]] = {}
+        for cam in self.rig.cameras:
+            sensor = self._sensors[cam.name]
+            sensor.capture()
+            rc = sensor.camera._render_cameras[0]
+            want_depth = cam.depth or (self.rig.stereo and cam.name == "left" and self.stereo_depth == "sim")
+            rgb = rc.get_picture("Color")[..., :3]
+            rgb = self._transfer.image(rgb)
+            entry: dict[str, Any] = {"rgb": rgb}
+            if want_depth:
+                depth = -rc.get_picture("PositionSegmentation")[..., 2].astype(np.float32) / 1000.0
+                if cam.depth and self.depth_noise is not None and cam.depth_model == "structured_light":
+                    depth = self.depth_noise.apply(depth, float(rc.get_intrinsic_matrix()[0, 0]), self._noise_rng)
+                entry["depth"] = depth[..., None]
+            k = rc.get_intrinsic_matrix().astype(np.float32)
+            ext = np.eye(4, dtype=np.float32)
+            ext[:3, :] = rc.get_extrinsic_matrix()
+            entry["intrinsic"], entry["extrinsic"] = k, ext
+            out[cam.name] = entry
+        if self.rig.stereo and self.stereo_depth == "sgbm":
+            k = out["left"]["intrinsic"]
+            d = sgbm_depth(out["left"]["rgb"], out["right"]["rgb"], float(k[0, 0]), self.stereo_baseline)
+            out["left"]["depth"] = d[..., None]
+        for obj in self._hidden_objects:
+            obj.show_visual()
+        return {n: {k: torch.from_numpy(np.ascontiguousarray(v))[None] for k, v in e.items()} for n, e in out.items()}

@@ -1,0 +1,69 @@
+"""PickCube: grasp the red cube and bring it to the green goal point (ManiSkill PickCube-v1 rules)."""
+from __future__ import annotations
+
+import torch
+
+from mani_skill.utils.registration import register_env
+
+from s2r.envs.base import S2RTabletopEnv
+
+
+@register_env("S2R-PickCube-v1", max_episode_steps=100)
+class PickCubeEnv(S2RTabletopEnv):
+    """Success: ||goal - cube|| <= 0.025 m and the arm is static (|qvel| <= 0.2 rad/s), as in
+    ManiSkill PickCube-v1. The goal sphere is visible to the cameras (an image policy must see
+    it). Dense reward (max 5): reach + grasped + place*grasped + static*placed, 5 on success."""
+
+    TASK = "PickCube"
+    EPISODE_STEPS = 100
+    MAX_REWARD = 5.0
+    GOAL_THRESH = 0.025
+    MAX_GOAL_HEIGHT = 0.25  # m above the cube's rest height, scaled by the workspace scale
+    INSTRUCTIONS = (
+        "pick up the red cube and move it to the green target",
+        "grasp the red cube and bring it to the green ball",
+        "lift the red block to the green marker",
+        "move the red cube to the goal shown by the green sphere",
+        "take the red cube and hold it at the green target",
+    )
+    PRIVILEGED_LAYOUT = (("cube_pos", 3), ("cube_quat", 4), ("goal_pos", 3), ("tcp_pos", 3),
+                         ("tcp_to_cube", 3), ("cube_to_goal", 3), ("is_grasped", 1))
+    CUBE_RGB = (0.9, 0.1, 0.1)
+
+    def _load_objects(self) -> None:
+        self.cube = self.build_cube("cube", self.cube_half, self.CUBE_RGB)
+        self.goal_site = self.build_marker("goal_site", "sphere", 0.012, (0.1, 0.85, 0.1))
+
+    def _colored_objects(self):
+        return [(self.cube, self.CUBE_RGB)]
+
+    def _physics_objects(self):
+        return [self.cube]
+
+    def _place_objects(self, draw: dict) -> None:
+        self.place_actor(self.cube, self.spawn_to_world(draw["object.xy"]), self.cube_half, draw["object.yaw"])
+        z = self.cube_half + float(draw["goal.height"]) * self.MAX_GOAL_HEIGHT * min(self.ws_scale, 1.0)
+        self.goal_site.set_position([*self.spawn_to_world(draw["goal.xy"]), z])
+
+    def evaluate(self):
+        placed = torch.linalg.norm(self.goal_site.p - self.cube.pose.p, axis=1) <= self.GOAL_THRESH
+        static = torch.max(torch.abs(self.arm_qvel()), 1)[0] <= 0.2
+        return {"success": placed & static, "is_obj_placed": placed, "is_robot_static": static,
+                "is_grasped": self.agent.is_grasping(self.cube)}
+
+    def privileged(self, info: dict) -> torch.Tensor:
+        cube, goal, tcp = self.cube.pose, self.goal_site.p, self.agent.tcp_pose.p
+        grasped = info["is_grasped"].float()[:, None]
+        return torch.cat([cube.p, cube.q, goal, tcp, cube.p - tcp, goal - cube.p, grasped], dim=1)
+
+    def compute_dense_reward(self, obs, action, info):
+        tcp_to_obj = torch.linalg.norm(self.cube.pose.p - self.agent.tcp_pose.p, axis=1)
+        reward = 1 - torch.tanh(5 * tcp_to_obj)
+        grasped = info["is_grasped"].float()
+        reward = reward + grasped
+        obj_to_goal = torch.linalg.norm(self.goal_site.p - self.cube.pose.p, axis=1)
+        reward = reward + (1 - torch.tanh(5 * obj_to_goal)) * grasped
+        static = 1 - torch.tanh(5 * torch.linalg.norm(self.arm_qvel(), axis=1))
+        reward = reward + static * info["is_obj_placed"].float()
+        reward[info["success"]] = self.MAX_REWARD
+        return reward

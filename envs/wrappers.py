@@ -1,0 +1,72 @@
+"""Gymnasium view of an s2r ManiSkill task: unbatched numpy observations and plain info."""
+from __future__ import annotations
+
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+import torch
+
+
+def unbatch(x: Any) -> Any:
+    """Nested dict of batch-1 tensors -> nested dict of numpy arrays without the batch dim."""
+    if isinstance(x, dict):
+        return {k: unbatch(v) for k, v in x.items()}
+    if isinstance(x, torch.Tensor):
+        return x[0].numpy()
+    return x
+
+
+def _space_for(key: str, value: np.ndarray, n_instructions: int) -> gym.Space:
+    if key == "instruction_id":
+        return gym.spaces.Box(0, n_instructions - 1, shape=(), dtype=np.int64)
+    if value.dtype == np.uint8:
+        return gym.spaces.Box(0, 255, shape=value.shape, dtype=np.uint8)
+    if key == "depth":
+        return gym.spaces.Box(0.0, np.inf, shape=value.shape, dtype=np.float32)
+    return gym.spaces.Box(-np.inf, np.inf, shape=value.shape, dtype=value.dtype)
+
+
+def space_from_obs(obs: dict, n_instructions: int) -> gym.spaces.Dict:
+    return gym.spaces.Dict({k: space_from_obs(v, n_instructions) if isinstance(v, dict)
+                            else _space_for(k, v, n_instructions) for k, v in obs.items()})
+
+
+def _scalar(v: Any) -> Any:
+    if isinstance(v, torch.Tensor):
+        v = v.reshape(-1)[0].item() if v.numel() else None
+    if isinstance(v, np.generic):
+        v = v.item()
+    return v
+
+
+class S2RGymEnv(gym.Wrapper):
+    """Unbatched numpy obs (docs/architecture.md); info has success, instruction, rand."""
+
+    def __init__(self, env: gym.Env) -> None:
+        super().__init__(env)
+        base = env.unwrapped
+        self.task = base
+        obs0 = unbatch(base._init_raw_obs)
+        self.observation_space = space_from_obs(obs0, len(base.INSTRUCTIONS))
+        self.action_space = base.single_action_space
+
+    @property
+    def instructions(self) -> tuple[str, ...]:
+        return self.task.INSTRUCTIONS
+
+    def _info(self, info: dict) -> dict:
+        out = {k: _scalar(v) for k, v in info.items() if not isinstance(v, dict)}
+        out["success"] = bool(out.get("success", False))
+        out["instruction"] = self.task.instruction
+        out["rand"] = dict(self.task.draw)
+        return out
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        obs, info = self.env.reset(seed=seed, options=options)
+        return unbatch(obs), self._info(info)
+
+    def step(self, action):
+        obs, reward, terminated, truncated, info = self.env.step(action)
+        return (unbatch(obs), float(_scalar(reward)), bool(_scalar(terminated)),
+                bool(_scalar(truncated)), self._info(info))
