@@ -11,7 +11,7 @@ from s2r.cli import main
 from s2r.errors import S2RError
 from s2r.export.eval_log import EvalOptions, action_metrics, evaluate_logs, gripper_events
 from s2r.export.mcap_log import CameraSpec, EpisodeInfo, EpisodeWriter
-from s2r.export.record import RecordOptions, interface, record
+from s2r.export.record import RecordOptions, record
 from s2r.export.runtime import ExportedPolicy
 
 STEPS = 12
@@ -19,19 +19,29 @@ STEPS = 12
 
 @pytest.fixture(scope="module")
 def setup(tmp_path_factory):
+    from s2r.config import save
     from s2r.envs.make import make_env
-    from s2r.export.from_run import export_for_env
+    from s2r.export.from_run import export_run
+    from s2r.trainers.config import TrainConfig
     from s2r.trainers.policies import build_policy
+    from s2r.trainers.run import save_policy
 
     root = tmp_path_factory.mktemp("evallog")
     env = make_env("PickCube", "panda", "front", "L0")
     obs, _ = env.reset(seed=0)
-    iface = interface(env, obs)
     torch.manual_seed(0)
     pcfg = {"cameras": ["front"], "image_size": [128, 128], "proprio_dim": int(obs["proprio"].shape[0]),
             "action_dim": 4, "chunk": 8, "encoder_channels": [8, 16, 32, 32], "d_model": 64, "head_layers": 1}
-    export_for_env(build_policy("chunk_vla", pcfg).eval(), pcfg, iface, root / "export", 4, ("torchscript",),
-                   log=lambda s: None)
+    # A run directory as `s2r train` leaves it (config.yaml + checkpoints/bc.pt), exported the
+    # way `s2r export RUN` does (reusing this env instead of building another).
+    run = root / "run"
+    cfg = TrainConfig()
+    cfg.env.tasks, cfg.env.cameras = ["PickCube"], "front"
+    save(cfg, run / "config.yaml")
+    save_policy(run / "checkpoints" / "bc.pt", build_policy("chunk_vla", pcfg).eval(), "chunk_vla", "bc")
+    side = export_run(run, root / "export", n_execute=4, formats=("torchscript",), env=env, log=lambda s: None)
+    assert side["robot"] == "panda" and side["checkpoint"] == "best"
+    assert side["joint_names"][0] == "panda_joint1" and side["proprio_layout"][2] == ["tcp_pos", 3]
     policy = ExportedPolicy(root / "export" / "policy.pt")
     own = record(root / "own", RecordOptions(image_format="png", max_steps=STEPS), policy=policy, env=env, log=lambda s: None)
     ros = record(root / "ros", RecordOptions(image_format="png", max_steps=STEPS, log_format="ros2"), policy=policy,

@@ -16,7 +16,9 @@ def register(sub: argparse._SubParsersAction) -> None:
         "eager policy and its max abs difference printed.")
     p.add_argument("run", help="run directory (config.yaml + checkpoints/*.pt)")
     p.add_argument("--out", default=None, help="output directory (default RUN/export)")
-    p.add_argument("--checkpoint", default=None, help="checkpoint file (default: the newest in RUN/checkpoints)")
+    p.add_argument("--stage", choices=["best", "bc", "ppo"], default="best",
+                   help="which finished policy: best (PPO if it ran, else imitation), bc or ppo")
+    p.add_argument("--checkpoint", default=None, help="a specific policy file (overrides --stage)")
     p.add_argument("--n-execute", type=int, default=None,
                    help="actions of each predicted chunk the module returns (default: the run's eval.execute_steps)")
     p.add_argument("--formats", default="torchscript,pt2,onnx",
@@ -28,7 +30,7 @@ def run(args: argparse.Namespace) -> int:
     from s2r.export.from_run import export_run
 
     formats = tuple(f.strip() for f in args.formats.split(",") if f.strip())
-    side = export_run(args.run, args.out, args.checkpoint, args.n_execute, formats)
+    side = export_run(args.run, args.out, args.checkpoint, args.n_execute, formats, stage=args.stage)
     print(f"wrote {', '.join(a['file'] for a in side['artifacts'].values())} and policy.json "
           f"(robot {side['robot']}, cameras {[c['name'] for c in side['cameras']]}, "
           f"action {side['action']['dim']}-D {side['control_mode']})")
