@@ -68,7 +68,8 @@ class S2RTabletopEnv(BaseEnv):
             raise unknown_name("stereo depth mode", stereo_depth, ["none", "sgbm", "sim"])
         self.stereo_depth = stereo_depth
         self.depth_noise = StructuredLightNoise() if depth_noise else None
-        origin, rot, scale = workspace_frame(self.robot_spec.base_xyz, self.robot_spec.spawn_center_xy)
+        origin, rot, scale = workspace_frame(self.robot_spec.base_xyz, self.robot_spec.spawn_center_xy,
+                                               self.robot_spec.reach)
         self.ws_origin, self.ws_rot, self.ws_scale = origin, rot, scale
         self.draw: dict[str, Any] = {}
         self.instruction_index = 0

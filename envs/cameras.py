@@ -2,8 +2,8 @@
 
 A rig is a list of :class:`CamSpec`. Static cameras are placed in a *workspace frame*:
 origin at the robot's spawn-box centre on the table, +x pointing away from the robot base,
-+z up, lengths scaled by the base-to-workspace distance relative to the Panda's (0.615 m),
-so every robot gets an equivalent view of its own (smaller or larger) workspace.
++z up, lengths scaled by the robot's published reach relative to the Panda's (0.855 m), so
+every robot gets an equivalent view of its own (smaller or larger) workspace.
 The wrist camera is mounted on the robot's ``tcp`` link (+z = approach direction).
 """
 from __future__ import annotations
@@ -16,7 +16,7 @@ import numpy as np
 
 from s2r.registry import Registry
 
-PANDA_WORKSPACE_DISTANCE = 0.615  # m, Panda base to spawn centre; the reference scale
+PANDA_REACH = 0.855  # m, the reference scale for camera placement
 
 
 @dataclass(frozen=True)
@@ -65,7 +65,7 @@ RIGS.register("multiview")(Rig("multiview", (
 ), doc="front + side RGB-D cameras and an RGB-D wrist camera on the gripper"))
 
 
-def workspace_frame(base_xyz, center_xy) -> tuple[np.ndarray, np.ndarray, float]:
+def workspace_frame(base_xyz, center_xy, reach: float) -> tuple[np.ndarray, np.ndarray, float]:
     """(origin, 3x3 rotation workspace->world, scale) for placing static cameras."""
     base = np.asarray(base_xyz, float)
     origin = np.array([center_xy[0], center_xy[1], 0.0])
@@ -74,7 +74,7 @@ def workspace_frame(base_xyz, center_xy) -> tuple[np.ndarray, np.ndarray, float]
     ux = np.array([d[0], d[1], 0.0]) / max(dist, 1e-6)
     uz = np.array([0.0, 0.0, 1.0])
     uy = np.cross(uz, ux)
-    return origin, np.stack([ux, uy, uz], axis=1), dist / PANDA_WORKSPACE_DISTANCE
+    return origin, np.stack([ux, uy, uz], axis=1), reach / PANDA_REACH
 
 
 def look_at_matrix(eye: np.ndarray, target: np.ndarray, roll: float = 0.0,

@@ -1,0 +1,62 @@
+"""TorchRL adapter: every task x robot x rig as a TorchRL ``EnvBase`` (GymWrapper-based).
+
+ManiSkill reports ``num_envs = 1`` on ``unwrapped``, which makes ``GymWrapper`` expect a batch
+of 1 against unbatched specs (pytorch/rl#2736). ``_HideNumEnvs`` makes ``unwrapped`` return the
+unbatched s2r gymnasium env itself, so GymWrapper sees a plain single env. Observations keep
+the nested layout (``("cameras", "front", "rgb")`` uint8, depth float metres, ``proprio``,
+``privileged``, ``instruction_id``); ``success`` is read from the step info into the output.
+"""
+from __future__ import annotations
+
+from typing import Any
+
+import gymnasium as gym
+
+
+def _success_reader_cls():
+    import torch
+    from torchrl.data import Categorical, Composite
+    from torchrl.envs.gym_like import BaseInfoDictReader
+
+    class _SuccessReader(BaseInfoDictReader):
+        """Copies the s2r info's plain-bool ``success`` into the TensorDict."""
+
+        def __call__(self, info_dict: dict, tensordict):
+            tensordict.set("success", torch.tensor(bool(info_dict.get("success", False))))
+            return tensordict
+
+        @property
+        def info_spec(self):
+            return Composite(success=Categorical(2, shape=(), dtype=torch.bool))
+
+    return _SuccessReader
+
+
+def SuccessReader():
+    return _success_reader_cls()()
+
+
+class _HideNumEnvs(gym.Wrapper):
+    @property
+    def unwrapped(self) -> gym.Env:  # what GymWrapper inspects for num_envs
+        return self
+
+
+def make_torchrl_env(task: str, robot: str = "panda", cameras: str = "stereo", rand: str = "L0", *,
+                     image_size: tuple[int, int] = (128, 128), control_mode: str = "pd_ee_delta_pos",
+                     seed: int | None = None, transfer: Any = None, step_count: bool = True, **kw: Any):
+    """A TorchRL env passing ``check_env_specs``; ``success`` (bool) is in every step output."""
+    from torchrl.envs import GymWrapper, RewardSum, StepCounter, TransformedEnv
+
+    from s2r.envs import make_env
+
+    genv = make_env(task, robot, cameras, rand, image_size=image_size, control_mode=control_mode,
+                    seed=None, transfer=transfer, **kw)
+    env = GymWrapper(_HideNumEnvs(genv), device="cpu")
+    env.set_info_dict_reader(SuccessReader())
+    if seed is not None:
+        env.set_seed(seed)
+    tenv = TransformedEnv(env, RewardSum())
+    if step_count:
+        tenv.append_transform(StepCounter())
+    return tenv
