@@ -140,3 +140,66 @@ def test_metrics_on_known_arrays():
     assert list(gripper_events(rec[:, -1])) == [2, 4]
     assert m["gripper_acc"] == 0.8 and m["gripper_acc_events"] == 0.5
     assert np.isclose(m["mse"][0], 0.02 ** 2 / 5) and np.isclose(m["ci_mse"], 4 / 8)
+
+
+def test_alignment_uses_last_message_received_before_each_action(setup, tmp_path):
+    """Camera 10 Hz, joints 50 Hz, actions 20 Hz, written as a ROS 2 robot would: each action
+    must see the newest frame/joint state received at or before it, never a later one."""
+    from mcap_ros2.writer import Writer
+
+    from s2r.export import ros2_msgs
+    from s2r.export.eval_log import observation, topic_map
+    from s2r.export.mcap_log import load_episode
+
+    side = setup["side"]
+    names = side["joint_names"]
+    path = tmp_path / "rates.mcap"
+    w = Writer(str(path))
+    reg = {t: w.register_msgdef(ros2_msgs.schema_name(t), ros2_msgs.msgdef(t)) for t in
+           ("sensor_msgs/Image", "sensor_msgs/JointState", "std_msgs/Float64MultiArray", "tf2_msgs/TFMessage")}
+    t0, ms = 10**18, 10**6
+    events = []
+    for k in range(10):      # camera: frame k at 100k + 3 ms, pixel value = k
+        events.append((t0 + k * 100 * ms + 3 * ms, "img", k))
+    for k in range(50):      # joints: position[0] = k
+        events.append((t0 + k * 20 * ms, "js", k))
+    for k in range(20):
+        events.append((t0 + k * 50 * ms, "act", k))
+    events.append((t0, "tf", 0))
+    for t, kind, k in sorted(events):
+        hdr = ros2_msgs.header(t, "base")
+        if kind == "img":
+            w.write_message("/cam", reg["sensor_msgs/Image"], {
+                "header": hdr, "height": 128, "width": 128, "encoding": "rgb8", "is_bigendian": 0,
+                "step": 384, "data": bytes([k]) * (128 * 128 * 3)}, log_time=t, publish_time=t)
+        elif kind == "js":
+            w.write_message("/js", reg["sensor_msgs/JointState"], {
+                "header": hdr, "name": names, "position": [float(k)] + [0.0] * (len(names) - 1),
+                "velocity": [0.0] * len(names), "effort": []}, log_time=t, publish_time=t)
+        elif kind == "act":
+            w.write_message("/act", reg["std_msgs/Float64MultiArray"], {
+                "layout": {"dim": [], "data_offset": 0}, "data": [0.0, 0.0, 0.0, 1.0]}, log_time=t, publish_time=t)
+        else:
+            w.write_message("/tf", reg["tf2_msgs/TFMessage"], {"transforms": [{
+                "header": hdr, "child_frame_id": "tcp", "transform": {
+                    "translation": {"x": 0.1, "y": 0.0, "z": 0.2}, "rotation": {"x": 0, "y": 0, "z": 0, "w": 1}}}]},
+                log_time=t, publish_time=t)
+    w.finish()
+    policy = ExportedPolicy(setup["policy"])
+    opts = EvalOptions(topics=["image.front=/cam", "calibration.front=", "joint_states=/js", "action=/act",
+                               "instruction=", "tf=/tf"], instruction=side["instructions"][0])
+    ep = load_episode(path, topic_map(policy, opts), names)
+    seen = []
+    for t in ep.action_times:
+        obs = observation(ep, policy, int(t), int(250 * ms))
+        seen.append(None if obs is None else (int(obs[0][0, 0, 0, 0]), int(obs[1][0])))
+    assert seen[0] is None                       # no frame received yet at t0 (first arrives at +3 ms)
+    for k, s in enumerate(seen[1:], start=1):    # action k at 50k ms
+        t = 50 * k
+        assert s == ((t - 3) // 100, t // 20), (k, s)
+    assert np.allclose(obs[1][-4:-1], [0.1, 0.0, 0.2])  # tcp position from tf2_msgs/TFMessage
+    # End to end the first action is skipped and reported, the intrinsics come from the sidecar.
+    r = evaluate_logs(setup["policy"], [path], tmp_path / "r", opts, log=lambda s: None)
+    assert r["overall"]["frames"] == 19 and r["overall"]["skipped"] == 1
+    notes = (tmp_path / "r" / "report.md").read_text()
+    assert "1 of 20 actions skipped" in notes and "used the sidecar's intrinsics" in notes
