@@ -64,7 +64,7 @@ def test_augment_shifts_and_jitters_but_keeps_format():
 def _policy():
     return build_policy("chunk_vla", dict(cameras=["left", "right"], image_size=[H, H], proprio_dim=P,
                                           action_dim=A, privileged_dim=K, chunk=4, encoder_input=32,
-                                          encoder_channels=[8, 8, 16, 16], token_grid=2, d_model=32,
+                                          encoder_channels=[8, 16], token_grid=2, d_model=32,
                                           head_layers=1))
 
 

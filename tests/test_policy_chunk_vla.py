@@ -26,7 +26,7 @@ def make_batch(b: int, n_cam: int = 2, size: int = 64, chunk: int = 8, seed: int
 
 def small_policy(**kw):
     cfg = dict(proprio_dim=P, action_dim=A, privileged_dim=K, chunk=8, encoder_input=64,
-               encoder_channels=[8, 16, 32, 32], token_grid=4, d_model=64, head_layers=1)
+               encoder_channels=[8, 16, 32], token_grid=4, d_model=64, head_layers=1)
     cfg.update(kw)
     return build_policy("chunk_vla", cfg)
 

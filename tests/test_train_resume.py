@@ -17,7 +17,7 @@ import pytest
 from s2r.io import load_torch
 from test_bc import make_dataset
 
-SMALL = ["policy.encoder_input=32", "policy.encoder_channels=[8,8,16,16]", "policy.token_grid=2",
+SMALL = ["policy.encoder_input=32", "policy.encoder_channels=[8,16]", "policy.token_grid=2",
          "policy.d_model=32", "policy.head_layers=1", "policy.chunk=4", "env.image_size=[32,32]",
          "bc.batch_size=4", "bc.threads=1", "bc.log_every=5", "ppo.enabled=false", "eval.stages=[]",
          "eval.execute_steps=1"]

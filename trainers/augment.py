@@ -13,13 +13,9 @@ def random_shift(x: Tensor, pad: int, generator: torch.Generator | None = None) 
         return x
     m, _, h, w = x.shape
     padded = F.pad(x, (pad, pad, pad, pad), mode="replicate")
-    ox = torch.randint(0, 2 * pad + 1, (m,), generator=generator)
-    oy = torch.randint(0, 2 * pad + 1, (m,), generator=generator)
-    rows = (oy[:, None] + torch.arange(h)[None]).clamp_max(h + 2 * pad - 1)   # [M, H]
-    cols = (ox[:, None] + torch.arange(w)[None]).clamp_max(w + 2 * pad - 1)   # [M, W]
-    idx_m = torch.arange(m)[:, None, None]
-    out = padded.permute(0, 2, 3, 1)[idx_m, rows[:, :, None], cols[:, None, :]]  # [M, H, W, C]
-    return out.permute(0, 3, 1, 2)
+    off = torch.randint(0, 2 * pad + 1, (m, 2), generator=generator).tolist()
+    # a slice per image is much cheaper on CPU than gathering with index tensors
+    return torch.stack([padded[i, :, oy:oy + h, ox:ox + w] for i, (oy, ox) in enumerate(off)])
 
 
 def color_jitter(x: Tensor, amount: float, generator: torch.Generator | None = None) -> Tensor:

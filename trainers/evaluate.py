@@ -72,15 +72,22 @@ def _frame(obs: dict, cameras: list[str]) -> np.ndarray:
 
 
 def write_mp4(frames: list[np.ndarray], path: Path, fps: int = 20) -> None:
+    """Atomic: written beside ``path`` under a temporary .mp4 name (ffmpeg needs the suffix)."""
+    import os
+
     import imageio.v2 as imageio
 
-    from s2r.io import atomic_path
-
-    with atomic_path(path) as tmp:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.stem}.{os.getpid()}.partial.mp4")
+    try:
         with imageio.get_writer(str(tmp), format="FFMPEG", fps=fps, codec="libx264",
                                 macro_block_size=1) as w:
             for f in frames:
                 w.append_data(f)
+        os.replace(tmp, path)
+    finally:
+        if tmp.exists():
+            tmp.unlink()
 
 
 def _run_job(job: EvalJob) -> list[dict[str, Any]]:

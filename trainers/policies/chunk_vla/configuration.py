@@ -15,9 +15,10 @@ class ChunkVLAConfig:
     lang_dim: int = 384              # MiniLM embedding
     use_depth: bool = False          # depth as a 4th input channel (rigs with depth)
 
-    # Image encoder: shared conv stages (GroupNorm + GELU), each halving the resolution.
+    # Image encoder: patchify stem, then conv stages (GroupNorm + GELU) each halving the resolution.
     encoder_input: int = 96          # images are resized to this square size first
-    encoder_channels: list[int] = field(default_factory=lambda: [16, 32, 64, 64])
+    stem_stride: int = 4             # 96 -> 24
+    encoder_channels: list[int] = field(default_factory=lambda: [32, 64, 128])  # stem, then stages
     token_grid: int = 6              # tokens per camera = token_grid**2 (adaptive avg pool)
 
     # Fusion + head.

@@ -49,17 +49,22 @@ class ConvEncoder(nn.Module):
 
     def __init__(self, cfg: ChunkVLAConfig, in_ch: int) -> None:
         super().__init__()
-        chans = [in_ch] + list(cfg.encoder_channels)
+        # Patchify stem (k = stride): cheap on CPU, no full-resolution activations.
+        c0 = cfg.encoder_channels[0]
+        self.stem = nn.Sequential(nn.Conv2d(in_ch, c0, cfg.stem_stride, stride=cfg.stem_stride, bias=False),
+                                  nn.GroupNorm(_groups(c0), c0), nn.GELU())
+        chans = list(cfg.encoder_channels)
         self.stages = nn.ModuleList(ConvStage(a, b) for a, b in zip(chans[:-1], chans[1:]))
-        self.film = nn.Linear(cfg.d_model, 2 * sum(cfg.encoder_channels))
+        self.film = nn.Linear(cfg.d_model, 2 * sum(chans[1:]))
         nn.init.zeros_(self.film.weight)
         nn.init.zeros_(self.film.bias)
         self.grid = cfg.token_grid
         self.proj = nn.Linear(chans[-1], cfg.d_model)
-        self.splits = [c for c in cfg.encoder_channels for _ in range(2)]
+        self.splits = [c for c in chans[1:] for _ in range(2)]
 
     def forward(self, x: Tensor, cond: Tensor) -> Tensor:
         film = torch.split(self.film(cond), self.splits, dim=-1)
+        x = self.stem(x)
         for i, stage in enumerate(self.stages):
             x = stage(x, film[2 * i], film[2 * i + 1])
         x = F.adaptive_avg_pool2d(x, self.grid)
@@ -187,7 +192,7 @@ class ChunkVLA(nn.Module):
             x = torch.cat([x, dep.clamp(0.0, 2.0) - 1.0], dim=1)
         s = self.encoder_input
         if h != s or w != s:
-            x = F.interpolate(x, size=(s, s), mode="bilinear", align_corners=False, antialias=True)
+            x = F.interpolate(x, size=(s, s), mode="bilinear", align_corners=False)
         return x
 
     def encode(self, batch: dict[str, Tensor]) -> Tensor:
