@@ -66,6 +66,18 @@ class EpisodeInfo:
     policy: str = "expert"
     T_world_base: np.ndarray = field(default_factory=lambda: np.eye(4))
     extra: dict[str, str] = field(default_factory=dict)
+    urdf_path: str = ""                # attached to the log so a viewer can show the robot
+
+
+def _attachments(info: EpisodeInfo) -> list[tuple[str, str, bytes]]:
+    """(name, media type, data): the robot URDF (if shipped) and the camera calibration."""
+    out = []
+    if info.urdf_path and Path(info.urdf_path).is_file():
+        out.append((Path(info.urdf_path).name, "application/xml", Path(info.urdf_path).read_bytes()))
+    cal = {c.name: {"width": c.width, "height": c.height, "K": np.asarray(c.K).tolist(),
+                    "T_base_cam": np.asarray(c.T_base_cam).tolist()} for c in info.cameras}
+    out.append(("camera_calibration.json", "application/json", json.dumps(cal, indent=1).encode()))
+    return out
 
 
 def _timestamp(msg_ts: Any, t_ns: int) -> None:
@@ -122,6 +134,8 @@ class EpisodeWriter:
         self._js_encode = serialize_dynamic(js, text)[js]
         sid = self._w.register_schema(js, "ros2msg", text.encode())
         self._js_channel = self._w.register_channel("/robot/joint_states", "cdr", sid)
+        for name, media, data in _attachments(info):
+            self._w.add_attachment(0, 0, name, media, data)
         self._steps = 0
         self._closed = False
 
@@ -285,6 +299,8 @@ class Ros2EpisodeWriter:
         self._s = {t: self._w.register_msgdef(ros2_msgs.schema_name(t), ros2_msgs.msgdef(t)) for t in (
             "sensor_msgs/Image", "sensor_msgs/CompressedImage", "sensor_msgs/CameraInfo",
             "sensor_msgs/JointState", "std_msgs/Float64MultiArray", "tf2_msgs/TFMessage", "std_msgs/String")}
+        for name, media, data in _attachments(info):
+            self._w.add_attachment(0, 0, name, media, data)
         self._steps = 0
 
     def _msg(self, topic: str, kind: str, msg: dict, t_ns: int, stamp_ns: int) -> None:

@@ -174,7 +174,8 @@ def record_episode(env: Any, actor: Any, policy_name: str, seed: int, path: Path
     info_rec = EpisodeInfo(robot=u.robot_spec.name, task=opts.task, control_mode=getattr(u, "control_mode", ""),
                            action_units=interface_units(u), fps=fps, joint_names=names,
                            cameras=camera_specs(env, obs), seed=seed, policy=policy_name,
-                           T_world_base=world_base(env), extra={"rand_level": opts.rand, "rig": opts.cameras})
+                           T_world_base=world_base(env), extra={"rand_level": opts.rand, "rig": opts.cameras},
+                           urdf_path=getattr(u.robot_spec, "urdf_path", ""))
     cls = EpisodeWriter if opts.log_format == "s2r" else Ros2EpisodeWriter
     writer = cls(path, info_rec, image_format=opts.image_format)
     n_j = len(names)

@@ -68,6 +68,13 @@ def test_own_actions_score_zero_error(setup, tmp_path):
 def test_expert_log_scores_nonzero_error(setup, tmp_path):
     m = evaluate_logs(setup["policy"], [setup["expert"]], tmp_path, log=lambda s: None)["overall"]
     assert m["frames"] == STEPS and m["mse_all"] > 1e-4 and m["queries"] == STEPS
+    from s2r.export.mcap_log import read_mcap
+    from mcap.reader import make_reader
+
+    meta = read_mcap(setup["expert"]).metadata["episode"]
+    assert meta["policy"] == "expert" and meta["task"] == "PickCube" and "object.xy" in meta["rand"]
+    with open(setup["expert"], "rb") as f:
+        assert any(a.name.endswith(".urdf") for a in make_reader(f).iter_attachments())
 
 
 def test_ros2_log_through_topic_map_matches_s2r_log(setup, tmp_path):

@@ -131,3 +131,16 @@ def test_torchscript_loads_where_only_torch_is_installed(exported, tmp_path):
     with torch.no_grad():
         ref = eager(rgb, proprio, torch.tensor([1]), K, E)
     assert (res["out"] - ref).abs().max() <= 1e-5
+
+
+def test_every_runtime_gives_the_same_actions(exported):
+    from s2r.export.runtime import ExportedPolicy
+
+    out, *_ = exported
+    ex = [t.numpy() for t in example_inputs(spec(), 2, 11)]
+    outs = {p: ExportedPolicy(out / p)(*ex) for p in ("policy.pt", "policy.pt2", "policy.onnx")}
+    assert outs["policy.pt"].shape == (2, 4, 4)
+    assert abs(outs["policy.pt2"] - outs["policy.pt"]).max() <= 1e-5
+    assert abs(outs["policy.onnx"] - outs["policy.pt"]).max() <= 1e-4
+    with pytest.raises(S2RError, match="accepted exported policies"):
+        ExportedPolicy(out / "policy.json")

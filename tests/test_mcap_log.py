@@ -54,6 +54,13 @@ def test_s2r_log_roundtrip_foxglove_schemas(tmp_path):
     depth = raw.series["/cam/front/depth"].msgs[0]
     assert depth.encoding == "16UC1" and np.frombuffer(depth.data, "<u2")[0] == 500  # mm
 
+    from mcap.reader import make_reader
+
+    with open(p, "rb") as f:
+        att = {a.name: a for a in make_reader(f).iter_attachments()}
+    assert att["camera_calibration.json"].media_type == "application/json"
+    assert np.allclose(__import__("json").loads(att["camera_calibration.json"].data)["front"]["K"], K)
+
     ep = load_episode(p, TopicMap.s2r(["front"]))
     assert np.array_equal(ep.cameras["front"].frame(4), imgs[4]["front"])   # png is lossless
     assert np.allclose(ep.joint_pos[2], np.arange(9) * 0.1 + 2)
