@@ -44,6 +44,8 @@ def input_layout(spec: DeploySpec) -> dict[str, dict[str, Any]]:
 def make_sidecar(spec: DeploySpec, meta: dict[str, Any]) -> dict[str, Any]:
     from s2r import __version__
 
+    meta = dict(meta)
+    calib = meta.pop("camera_calibration", {})  # merged into "cameras" below
     return {
         "format": SIDECAR_FORMAT,
         "s2r_version": __version__,
@@ -55,7 +57,7 @@ def make_sidecar(spec: DeploySpec, meta: dict[str, Any]) -> dict[str, Any]:
                    "high": spec.action_high, "chunk": spec.chunk, "n_execute": spec.n_execute,
                    "layout": meta.get("action_layout", [])},
         "cameras": [{"name": c, "height": spec.camera_hw[0], "width": spec.camera_hw[1],
-                     **meta.get("camera_calibration", {}).get(c, {})} for c in spec.cameras],
+                     **calib.get(c, {})} for c in spec.cameras],
         "policy_resolution": spec.policy_hw,
         "proprio_dim": spec.proprio_dim,
         "instructions": spec.instructions,

@@ -174,17 +174,18 @@ def replay(ep: LoggedEpisode, policy: ExportedPolicy, opts: EvalOptions) -> Epis
     t_start = time.perf_counter()
     for i, t_ns in enumerate(ep.action_times):
         ci = int(ep.chunk_index[i]) if mode == "chunk" else 0
-        if ci == 0 or chunk is None:
+        if ci == 0:
+            # A new chunk starts here (every step when not replaying chunks).
             obs = observation(ep, policy, int(t_ns), int(opts.max_age_ms * 1e6))
-            if obs is None:
-                skipped += 1
-                chunk = None
-                continue
-            t0 = time.perf_counter()
-            chunk = policy(obs[0][None], obs[1][None], idx, K[None], E[None])[0]
-            infer += time.perf_counter() - t0
-            queries += 1
-        if ci >= n_exec:
+            chunk = None
+            if obs is not None:
+                t0 = time.perf_counter()
+                chunk = policy(obs[0][None], obs[1][None], idx, K[None], E[None])[0]
+                infer += time.perf_counter() - t0
+                queries += 1
+        if chunk is None or ci >= n_exec:
+            # No observation for this chunk's query (or the log executed more of the chunk than
+            # the export returns): nothing comparable for this action.
             skipped += 1
             continue
         preds.append(chunk[ci])

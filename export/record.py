@@ -66,7 +66,7 @@ def interface(env: Any, obs: dict) -> dict[str, Any]:
                       "extrinsic": np.asarray(c["extrinsic"]).tolist(),
                       "has_depth": "depth" in c}
     return {
-        "robot": u.robot_spec.name, "task": type(u).__name__, "fps": float(getattr(u, "control_freq", 20)),
+        "robot": u.robot_spec.name, "task": _task_name(u), "fps": float(getattr(u, "control_freq", 20)),
         "joint_names": names, "arm_dof": arm_dof, "proprio_layout": layout,
         "action_layout": act_layout, "action_units": units, "control_mode": mode,
         "action_low": np.asarray(space.low, float).tolist(), "action_high": np.asarray(space.high, float).tolist(),
@@ -74,6 +74,12 @@ def interface(env: Any, obs: dict) -> dict[str, Any]:
         "camera_names": list(obs["cameras"]),
         "image_hw": list(next(iter(obs["cameras"].values()))["rgb"].shape[:2]),
     }
+
+
+def _task_name(u: Any) -> str:
+    """Registry name of the task (``PickCube``), from the env class (``PickCubeEnv``)."""
+    name = type(u).__name__
+    return name[: -len("Env")] if name.endswith("Env") else name
 
 
 def camera_specs(env: Any, obs: dict) -> list[CameraSpec]:

@@ -40,7 +40,7 @@ def setup(tmp_path_factory):
     save(cfg, run / "config.yaml")
     save_policy(run / "checkpoints" / "bc.pt", build_policy("chunk_vla", pcfg).eval(), "chunk_vla", "bc")
     side = export_run(run, root / "export", n_execute=4, formats=("torchscript",), env=env, log=lambda s: None)
-    assert side["robot"] == "panda" and side["checkpoint"] == "best"
+    assert side["robot"] == "panda" and side["task"] == "PickCube" and side["checkpoint"] == "best"
     assert side["joint_names"][0] == "panda_joint1" and side["proprio_layout"][2] == ["tcp_pos", 3]
     policy = ExportedPolicy(root / "export" / "policy.pt")
     own = record(root / "own", RecordOptions(image_format="png", max_steps=STEPS), policy=policy, env=env, log=lambda s: None)
