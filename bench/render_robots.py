@@ -31,28 +31,34 @@ def visual_triangles(env) -> int:
     return n
 
 
-def time_robot(uid: str, frames: int, warmup: int = 5) -> tuple[float, int]:
-    import gymnasium as gym
-    import numpy as np
-    import s2r.robots.sandbox  # noqa: F401
+class Probe:
+    """One robot alone in the sandbox scene with its 128x128 camera."""
 
-    env = gym.make("S2RRobotSandbox-v0", robot_uids=uid, obs_mode="rgb", with_cube=False,
-                   render_backend="cpu", sim_backend="physx_cpu")
-    env.reset(seed=0)
-    u = env.unwrapped
-    cam = u.scene.sensors["base_camera"]
-    tris = visual_triangles(env)
-    times = []
-    for i in range(warmup + frames):
-        t = time.perf_counter()
-        u.scene.update_render()
-        cam.camera.take_picture()
-        rgb = cam.camera.get_picture("Color")
-        times.append(time.perf_counter() - t)
-    assert np.asarray(rgb).shape[-3:-1] == (128, 128)
-    env.close()
-    times = sorted(times[warmup:])
-    return 1000.0 * float(np.median(times)), tris
+    def __init__(self, uid: str):
+        import gymnasium as gym
+        import s2r.robots.sandbox  # noqa: F401
+
+        self.env = gym.make("S2RRobotSandbox-v0", robot_uids=uid, obs_mode="rgb", with_cube=False,
+                            render_backend="cpu", sim_backend="physx_cpu")
+        self.env.reset(seed=0)
+        self.u = self.env.unwrapped
+        self.cam = self.u.scene.sensors["base_camera"].camera
+        self.triangles = visual_triangles(self.env)
+        self.times: list[float] = []
+        self.cpu: list[float] = []
+
+    def frame(self, record: bool = True) -> None:
+        import numpy as np
+
+        t, c = time.perf_counter(), time.process_time()
+        self.u.scene.update_render()
+        self.cam.take_picture()
+        rgb = self.cam.get_picture("Color")
+        dt, dc = time.perf_counter() - t, time.process_time() - c
+        assert np.asarray(rgb).shape[-3:-1] == (128, 128), np.asarray(rgb).shape
+        if record:
+            self.times.append(dt)
+            self.cpu.append(dc)
 
 
 def main(argv=None) -> int:
@@ -64,16 +70,35 @@ def main(argv=None) -> int:
 
     names = args.robots or ROBOTS.names()
     rows = [("panda (ManiSkill stock)", "panda")] + [(f"{n} (s2r)", ROBOTS.get(n).agent_uid) for n in names]
-    results = []
-    for label, uid in rows:
-        ms, tris = time_robot(uid, args.frames)
-        results.append((label, uid, ms, tris))
-    base = results[0][2]
-    print(f"128x128 RGB frame, CPU renderer, median of {args.frames} frames (VK device: "
-          f"{os.environ.get('VK_ICD_FILENAMES', 'default')})")
-    print(f"{'robot':26s} {'agent uid':16s} {'ms/frame':>9s} {'triangles':>10s} {'speed-up':>9s}")
-    for label, uid, ms, tris in results:
-        print(f"{label:26s} {uid:16s} {ms:9.2f} {tris:10d} {base / ms:8.1f}x")
+    import numpy as np
+
+    probes = [Probe(uid) for _, uid in rows]
+    for p in probes:                      # warm-up
+        for _ in range(10):
+            p.frame(record=False)
+    # interleaved, so that load from other processes hits every robot alike
+    for _ in range(args.frames):
+        for p in probes:
+            p.frame()
+    results = [(label, uid, 1000.0 * float(np.median(p.times)), 1000.0 * float(np.median(p.cpu)), p.triangles)
+               for (label, uid), p in zip(rows, probes)]
+    base, base_cpu = results[0][2], results[0][3]
+    import sapien
+
+    dev = sapien.render.get_device_summary().strip().splitlines()
+    print(f"128x128 RGB frame (update_render + take_picture + get_picture), CPU renderer, median of "
+          f"{args.frames} interleaved frames, {os.cpu_count()} CPUs")
+    print("render device:", dev[0].replace("GPU: ", "") if dev else "?")
+    try:
+        load = " (load average %.1f)" % os.getloadavg()[0]
+    except OSError:
+        load = ""
+    print(f"wall = elapsed ms per frame{load}; cpu = process CPU ms per frame, all renderer threads "
+          "(robust to other load on the machine)")
+    print(f"{'robot':26s} {'agent uid':16s} {'triangles':>10s} {'wall ms':>8s} {'speed-up':>9s} "
+          f"{'cpu ms':>8s} {'speed-up':>9s}")
+    for label, uid, ms, cpu, tris in results:
+        print(f"{label:26s} {uid:16s} {tris:10d} {ms:8.2f} {base / ms:8.1f}x {cpu:8.2f} {base_cpu / cpu:8.1f}x")
     return 0
 
 
