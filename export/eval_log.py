@@ -345,8 +345,13 @@ def evaluate_logs(policy_path: str | Path, logs: Sequence[str | Path], out_dir: 
     topics = topic_map(policy, opts)
     results = []
     for p in logs:
+        t0 = time.perf_counter()
         ep = load_episode(p, topics, policy.sidecar.get("joint_names"), opts.allow_partial)
+        read_s = time.perf_counter() - t0
         r = replay(ep, policy, opts)
+        # frames/s end to end: reading + decoding the log, alignment, inference.
+        r.total_s += read_s
+        r.metrics.update(read_s=read_s, fps=r.metrics["frames"] / max(r.total_s, 1e-9))
         log(f"{r.name}: {r.metrics['frames']} actions, MSE {r.metrics['mse_all']:.4g}, "
             f"gripper acc {r.metrics['gripper_acc']:.3f}, {r.metrics['fps']:.1f} frames/s")
         results.append(r)

@@ -14,7 +14,7 @@ RUNTIMES = {".pt": "torchscript", ".pt2": "pt2", ".onnx": "onnx"}
 
 
 class ExportedPolicy:
-    def __init__(self, path: str | Path, threads: int | None = 1) -> None:
+    def __init__(self, path: str | Path, threads: int | None = 1, warmup: int = 2) -> None:
         from s2r.export.bundle import load_sidecar
 
         self.path = Path(path)
@@ -36,6 +36,16 @@ class ExportedPolicy:
         self.camera_hw = tuple(self.sidecar["spec"]["camera_hw"])
         self.action_dim = int(self.sidecar["action"]["dim"])
         self.instructions: list[str] = list(self.sidecar["instructions"])
+        for _ in range(warmup):  # TorchScript optimises on its first calls; keep that out of timings
+            self(*self.zeros())
+
+    def zeros(self, batch: int = 1) -> tuple[np.ndarray, ...]:
+        """Zero inputs shaped as the sidecar says (for warm-up and smoke tests)."""
+        n, (h, w) = len(self.cameras), self.camera_hw
+        K = np.broadcast_to(np.eye(3, dtype=np.float32), (batch, n, 3, 3))
+        E = np.broadcast_to(np.eye(4, dtype=np.float32), (batch, n, 4, 4))
+        return (np.zeros((batch, n, h, w, 3), np.uint8), np.zeros((batch, int(self.sidecar["proprio_dim"])), np.float32),
+                np.zeros((batch,), np.int64), K, E)
 
     def _load(self, threads: int):
         if self.runtime == "torchscript":
