@@ -104,7 +104,7 @@ class PolicyActor:
     def reset(self, env: Any, obs: dict, info: dict) -> None:
         side = self.policy.sidecar
         cams = list(obs["cameras"])
-        if cams != self.policy.cameras:
+        if sorted(cams) != sorted(self.policy.cameras):
             raise S2RError(f"The env's cameras are {cams} but the policy expects {self.policy.cameras}. "
                            "Pass the --cameras rig the policy was trained with.")
         hw = tuple(obs["cameras"][cams[0]]["rgb"].shape[:2])

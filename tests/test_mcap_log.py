@@ -70,6 +70,16 @@ def test_s2r_log_roundtrip_foxglove_schemas(tmp_path):
     assert np.allclose(ep.cam_pose["front"][:3, 3], [0.3, 0.0, 0.5])
 
 
+@pytest.mark.parametrize("fmt", ["raw", "jpeg"])
+def test_s2r_log_raw_and_jpeg_images(tmp_path, fmt):
+    p = tmp_path / "ep.mcap"
+    imgs = write_log(p, fmt=fmt)
+    assert read_mcap(p).topics["/cam/front/image"] == ("foxglove.RawImage" if fmt == "raw" else "foxglove.CompressedImage")
+    got = load_episode(p, TopicMap.s2r(["front"])).cameras["front"].frame(1).astype(int)
+    err = np.abs(got - imgs[1]["front"]).mean()
+    assert err == 0 if fmt == "raw" else 0 < err < 60   # random noise is jpeg's worst case
+
+
 def test_ros2_log_reads_with_topic_map(tmp_path):
     p = tmp_path / "ros.mcap"
     imgs = write_log(p, fmt="raw", ros2=True)
