@@ -91,8 +91,8 @@ def test_ros2_log_through_topic_map_matches_s2r_log(setup, tmp_path):
     assert ours["mse_all"] > 0
 
 
-def _synthetic(path, side, cams=("front",), hw=(128, 128), action_dim=4):
-    info = EpisodeInfo("panda", "PickCube", "pd_ee_delta_pos", ["m"] * 3 + ["1"], 20.0, side["joint_names"],
+def _synthetic(path, side, cams=("front",), hw=(128, 128), action_dim=4, mode="pd_ee_delta_pos"):
+    info = EpisodeInfo("panda", "PickCube", mode, ["m"] * 3 + ["1"], 20.0, side["joint_names"],
                        [CameraSpec(c, hw[1], hw[0], np.eye(3), np.eye(4)) for c in cams])
     w = EpisodeWriter(path, info, image_format="png")
     for i in range(3):
@@ -118,6 +118,12 @@ def test_different_camera_names(setup, tmp_path):
 def test_action_dimension_mismatch(setup, tmp_path):
     log = _synthetic(tmp_path / "a7.mcap", setup["side"], action_dim=7)
     with pytest.raises(S2RError, match=r"records 7-D actions but policy.pt outputs 4-D"):
+        evaluate_logs(setup["policy"], [log], tmp_path / "r", log=lambda s: None)
+
+
+def test_control_mode_mismatch(setup, tmp_path):
+    log = _synthetic(tmp_path / "joint.mcap", setup["side"], mode="pd_joint_delta_pos")
+    with pytest.raises(S2RError, match=r"recorded in control mode 'pd_joint_delta_pos'"):
         evaluate_logs(setup["policy"], [log], tmp_path / "r", log=lambda s: None)
 
 
