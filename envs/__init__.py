@@ -26,6 +26,11 @@ def make_env(task: str, robot: str = "panda", cameras: str = "stereo", rand: str
                  seed=seed, transfer=transfer, **kw)
 
 
+def instructions(task: str) -> tuple[str, ...]:
+    """The task's instruction paraphrases; ``obs["instruction_id"]`` indexes this tuple."""
+    return TASKS.get(task).INSTRUCTIONS
+
+
 def __getattr__(name: str):
     if name == "RIGS":
         from s2r.envs.cameras import RIGS

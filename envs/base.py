@@ -77,6 +77,10 @@ class S2RTabletopEnv(BaseEnv):
         kwargs.setdefault("enhanced_determinism", True)  # every reset gets a fresh episode seed
         super().__init__(*args, robot_uids=self.robot_spec.agent_uid, **kwargs)
 
+    def set_level(self, rand: str) -> None:
+        """Switch the randomization level; takes effect at the next reset (no rebuild)."""
+        self.level = get_level(rand)
+
     # ------------------------------------------------------------------ geometry helpers
     @property
     def cube_half(self) -> float:
@@ -349,8 +353,9 @@ class S2RTabletopEnv(BaseEnv):
     def proprio(self) -> torch.Tensor:
         qpos = self.agent.robot.get_qpos()
         qvel = self.agent.robot.get_qvel()
-        base = self.agent.robot.pose
-        tcp_base = (base.inv() * self.agent.tcp_pose).p
+        # single CPU env: sapien.Pose arithmetic is C++, ManiSkill's batched Pose is many torch ops
+        tcp_base = torch.tensor((self.agent.robot.pose.sp.inv() * self.agent.tcp_pose.sp).p,
+                                dtype=torch.float32)[None]
         n_grip = qpos.shape[1] - self.robot_spec.arm_dof
         opening = qpos[:, -n_grip:].abs().sum(dim=1, keepdim=True) if n_grip else torch.zeros((1, 1))
         p = torch.cat([qpos, qvel, tcp_base, opening], dim=1).float()

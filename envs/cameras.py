@@ -156,7 +156,7 @@ def sgbm_depth(left_rgb: np.ndarray, right_rgb: np.ndarray, fx: float, baseline:
     nd = max(16, int(math.ceil(num_disparities / 16.0)) * 16)
     matcher = cv2.StereoSGBM_create(minDisparity=0, numDisparities=nd, blockSize=block_size,
                                     P1=8 * block_size ** 2, P2=32 * block_size ** 2,
-                                    uniquenessRatio=10, speckleWindowSize=50, speckleRange=2,
+                                    uniquenessRatio=15, speckleWindowSize=50, speckleRange=2, disp12MaxDiff=1,
                                     mode=cv2.STEREO_SGBM_MODE_SGBM_3WAY)
     disp = matcher.compute(gl, gr).astype(np.float32) / 16.0  # fixed point, 4 fractional bits
     return np.where(disp > 0.5, fx * baseline / np.maximum(disp, 1e-6), 0.0).astype(np.float32)

@@ -1,0 +1,151 @@
+"""Steps/s of s2r tasks against stock ManiSkill, in one process, round-robin so machine load
+hits every configuration alike; then 2 worker processes against 1.
+
+    python bench/throughput.py --steps 100 --rounds 3
+
+Configurations (all PickCube, 128x128, --control (default pd_ee_delta_pos), CPU PhysX + lavapipe, random actions,
+resets included):
+  s2r_front      s2r PickCube, Panda, front RGB-D (+ depth noise), L2
+  s2r_stereo     s2r PickCube, Panda, stereo RGB pair, L2
+  s2r_multiview  s2r PickCube, Panda, front+side+wrist RGB-D, L2
+  s2r_state      s2r PickCube, Panda, no rendering (obs_mode=state_dict): our physics-only rate
+  stock_rgbd     ManiSkill PickCube-v1, stock panda, obs_mode=rgbd (its base_camera)
+  stock_state    ManiSkill PickCube-v1, stock panda, obs_mode=state (physics only)
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import statistics
+import sys
+import time
+
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+
+
+CONTROL = "pd_ee_delta_pos"
+
+
+def make(name: str, size: int):
+    import gymnasium as gym
+
+    from s2r.envs import make_env
+
+    if name.startswith("s2r_"):
+        rig = name[4:]
+        if rig == "state":
+            return make_env("PickCube", "panda", "front", "L2", image_size=(size, size), obs_mode="state_dict",
+                            control_mode=CONTROL)
+        return make_env("PickCube", "panda", rig, "L2", image_size=(size, size), control_mode=CONTROL)
+    import mani_skill.envs  # noqa: F401
+
+    obs_mode = "rgbd" if name == "stock_rgbd" else "state"
+    return gym.make("PickCube-v1", obs_mode=obs_mode, control_mode=CONTROL,
+                    sim_backend="physx_cpu", render_backend="cpu",
+                    sensor_configs=dict(width=size, height=size))
+
+
+def run_steps(env, n: int, seed: int) -> float:
+    """Seconds for n steps of random actions (resetting when an episode ends)."""
+    import numpy as np
+
+    rng = np.random.default_rng(seed)
+    space = getattr(env.unwrapped, "single_action_space", env.action_space)
+    low, high = np.asarray(space.low).reshape(-1), np.asarray(space.high).reshape(-1)
+    shape = space.shape
+    t = time.perf_counter()
+    for _ in range(n):
+        a = rng.uniform(low, high).astype(np.float32).reshape(shape)
+        _, _, term, trunc, _ = env.step(a)
+        if bool(np.asarray(term).any()) or bool(np.asarray(trunc).any()):
+            env.reset()
+    return time.perf_counter() - t
+
+
+def _worker_make(size: int, control: str):
+    def thunk():
+        import torch
+
+        global CONTROL
+        CONTROL = control  # forkserver children re-import this module
+        torch.set_num_threads(1)
+        return make("s2r_front", size)
+
+    return thunk
+
+
+def vector_rate(workers: int, steps: int, size: int) -> float:
+    """Total env steps/s of `workers` s2r_front envs in a gymnasium AsyncVectorEnv."""
+    import gymnasium as gym
+    import numpy as np
+
+    venv = gym.vector.AsyncVectorEnv([_worker_make(size, CONTROL) for _ in range(workers)], context="forkserver",
+                                     autoreset_mode=gym.vector.AutoresetMode.NEXT_STEP)
+    try:
+        venv.reset(seed=0)
+        rng = np.random.default_rng(0)
+        low, high = venv.single_action_space.low, venv.single_action_space.high
+        for _ in range(5):
+            venv.step(rng.uniform(low, high, size=(workers, len(low))).astype(np.float32))
+        t = time.perf_counter()
+        for _ in range(steps):
+            venv.step(rng.uniform(low, high, size=(workers, len(low))).astype(np.float32))
+        return workers * steps / (time.perf_counter() - t)
+    finally:
+        venv.close()
+
+
+def main(argv: list[str] | None = None) -> int:
+    global CONTROL
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--steps", type=int, default=100, help="steps per configuration per round")
+    ap.add_argument("--rounds", type=int, default=3)
+    ap.add_argument("--size", type=int, default=128)
+    ap.add_argument("--workers", type=int, default=2, help="processes for the vector comparison (0 = skip)")
+    ap.add_argument("--control", default=CONTROL, help="control mode for every configuration "
+                    "(pd_joint_delta_pos skips the EE controllers' IK, isolating rendering)")
+    ap.add_argument("--configs", default="s2r_front,s2r_stereo,s2r_multiview,s2r_state,stock_rgbd,stock_state")
+    args = ap.parse_args(argv)
+    CONTROL = args.control
+
+    import torch
+
+    torch.set_num_threads(1)
+    names = args.configs.split(",")
+    envs = {}
+    for n in names:
+        t = time.perf_counter()
+        envs[n] = make(n, args.size)
+        envs[n].reset(seed=0)
+        run_steps(envs[n], 5, 0)  # warm-up
+        print(f"created {n:14} in {time.perf_counter() - t:5.1f} s", flush=True)
+    rates: dict[str, list[float]] = {n: [] for n in names}
+    for r in range(args.rounds):
+        for n in names:
+            rates[n].append(args.steps / run_steps(envs[n], args.steps, r))
+        print(f"round {r + 1}: " + ", ".join(f"{n} {rates[n][-1]:.1f}" for n in names), flush=True)
+    for e in envs.values():
+        e.close()
+    med = {n: statistics.median(v) for n, v in rates.items()}
+    print(f"\nmedian steps/s over {args.rounds} rounds x {args.steps} steps ({args.size}x{args.size}, "
+          f"{CONTROL}, random actions):")
+    for n in names:
+        print(f"  {n:14} {med[n]:8.1f}")
+    print("ratios:")
+    if "s2r_front" in med:
+        for ref in ("stock_rgbd", "stock_state", "s2r_state"):
+            if ref in med:
+                print(f"  s2r_front / {ref:12} = {med['s2r_front'] / med[ref]:6.2f}")
+        for other in ("s2r_stereo", "s2r_multiview"):
+            if other in med and "stock_rgbd" in med:
+                print(f"  {other} / stock_rgbd = {med[other] / med['stock_rgbd']:6.2f}")
+    if args.workers > 1:
+        one = vector_rate(1, args.steps, args.size)
+        many = vector_rate(args.workers, args.steps, args.size)
+        print(f"AsyncVectorEnv s2r_front: 1 worker {one:.1f} steps/s, {args.workers} workers {many:.1f} "
+              f"steps/s total (x{many / one:.2f}; {os.cpu_count()} CPUs, shared)")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
