@@ -14,7 +14,7 @@ import torch
 import torch.nn as nn
 
 from s2r.errors import S2RError
-from s2r.export.deploy import INPUT_NAMES, DeploySpec, build_deploy, example_inputs
+from s2r.export.deploy import DeploySpec, build_deploy, example_inputs
 from s2r.io import write_json_atomic
 
 SIDECAR_FORMAT = "s2r-policy/1"
