@@ -38,6 +38,8 @@ def input_layout(spec: DeploySpec) -> dict[str, dict[str, Any]]:
         "instruction": {"dtype": "int64", "shape": ["B"], "doc": "index into instructions"},
         "intrinsic": {"dtype": "float32", "shape": ["B", n, 3, 3], "doc": "OpenCV K at the camera resolution"},
         "extrinsic": {"dtype": "float32", "shape": ["B", n, 4, 4], "doc": "world->camera, OpenCV convention"},
+        **({"depth": {"dtype": "float32", "shape": ["B", n, h, w, 1], "doc": "depth in metres"}}
+           if spec.use_depth else {}),
     }
 
 
@@ -60,6 +62,7 @@ def make_sidecar(spec: DeploySpec, meta: dict[str, Any]) -> dict[str, Any]:
                      **calib.get(c, {})} for c in spec.cameras],
         "policy_resolution": spec.policy_hw,
         "proprio_dim": spec.proprio_dim,
+        "use_depth": spec.use_depth,
         "instructions": spec.instructions,
         "inputs": input_layout(spec),
         "outputs": {"action": {"dtype": "float32", "shape": ["B", spec.n_execute, spec.action_dim],
@@ -128,7 +131,7 @@ def export_policy(policy: nn.Module, spec: DeploySpec, lang_table: torch.Tensor,
             record("pt2", parity(load_pt2(out / FILES["pt2"]), eager, checks), t0)
     if "onnx" in formats:
         t0 = time.time()
-        save_onnx(ep, out / FILES["onnx"])
+        save_onnx(ep, out / FILES["onnx"], spec.use_depth)
         ort_policy = OrtPolicy(out / FILES["onnx"])
         record("onnx", parity(ort_policy, eager, checks), t0, runtime="onnxruntime",
                inputs_used=ort_policy.inputs)

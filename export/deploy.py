@@ -21,6 +21,20 @@ import torch.nn.functional as F
 from torch import Tensor
 
 
+class PolicyCoreDepth(nn.Module):
+    """As :class:`PolicyCore`, with a depth input (metres) for policies trained with depth."""
+
+    def __init__(self, policy: nn.Module) -> None:
+        super().__init__()
+        self.policy = policy
+
+    def forward(self, rgb: Tensor, proprio: Tensor, lang: Tensor, intrinsic: Tensor, extrinsic: Tensor,
+                depth: Tensor) -> Tensor:
+        batch = {"rgb": rgb, "proprio": proprio, "lang": lang, "intrinsic": intrinsic, "extrinsic": extrinsic,
+                 "depth": depth}
+        return self.policy.predict_chunk(batch)
+
+
 class PolicyCore(nn.Module):
     """Positional-argument adapter around ``predict_chunk`` so the policy can be scripted or
     traced (both need tensors in, tensors out)."""
@@ -50,6 +64,7 @@ class DeploySpec:
     instructions: list[str]
     control_mode: str = "pd_ee_delta_pos"
     action_units: list[str] = field(default_factory=list)
+    use_depth: bool = False              # adds a depth input [B,N,H,W,1] float32 metres
     extra: dict[str, Any] = field(default_factory=dict)
 
 
@@ -93,19 +108,41 @@ class DeployPolicy(nn.Module):
         x = x.clamp(0.0, 255.0).permute(0, 2, 3, 1)
         return x.reshape(b, n, self.pol_h, self.pol_w, 3), intrinsic * self.k_scale
 
-    def forward(self, rgb: Tensor, proprio: Tensor, instruction: Tensor, intrinsic: Tensor,
-                extrinsic: Tensor) -> Tensor:
+    def _check(self, rgb: Tensor, proprio: Tensor) -> None:
         torch._assert(rgb.dim() == 5, "rgb must be uint8 [B, N, H, W, 3]")
         torch._assert(rgb.shape[1] == self.n_cam, "rgb has the wrong number of cameras")
         torch._assert(rgb.shape[2] == self.cam_h, "rgb height differs from the sidecar's camera height")
         torch._assert(rgb.shape[3] == self.cam_w, "rgb width differs from the sidecar's camera width")
         torch._assert(proprio.shape[-1] == self.proprio_dim, "proprio has the wrong size")
+
+    def _post(self, chunk: Tensor) -> Tensor:
+        act = chunk[:, : self.n_execute] * self.action_std + self.action_mean
+        return torch.maximum(torch.minimum(act, self.action_high), self.action_low)
+
+    def forward(self, rgb: Tensor, proprio: Tensor, instruction: Tensor, intrinsic: Tensor,
+                extrinsic: Tensor) -> Tensor:
+        self._check(rgb, proprio)
         if self.resize:
             rgb, intrinsic = self._resize(rgb, intrinsic)
         lang = self.lang_table.index_select(0, instruction.reshape(-1).long())
-        chunk = self.core(rgb, proprio.float(), lang, intrinsic.float(), extrinsic.float())
-        act = chunk[:, : self.n_execute] * self.action_std + self.action_mean
-        return torch.maximum(torch.minimum(act, self.action_high), self.action_low)
+        return self._post(self.core(rgb, proprio.float(), lang, intrinsic.float(), extrinsic.float()))
+
+
+class DeployPolicyDepth(DeployPolicy):
+    """DeployPolicy with a sixth input, ``depth`` float32 [B,N,H,W,1] in metres (resized nearest)."""
+
+    def forward(self, rgb: Tensor, proprio: Tensor, instruction: Tensor, intrinsic: Tensor,
+                extrinsic: Tensor, depth: Tensor) -> Tensor:
+        self._check(rgb, proprio)
+        if self.resize:
+            rgb, intrinsic = self._resize(rgb, intrinsic)
+            b, n = depth.shape[0], depth.shape[1]
+            d = depth.reshape(b * n, 1, self.cam_h, self.cam_w).float()
+            depth = F.interpolate(d, size=(self.pol_h, self.pol_w), mode="nearest")
+            depth = depth.reshape(b, n, 1, self.pol_h, self.pol_w).permute(0, 1, 3, 4, 2)
+        lang = self.lang_table.index_select(0, instruction.reshape(-1).long())
+        return self._post(self.core(rgb, proprio.float(), lang, intrinsic.float(), extrinsic.float(),
+                                    depth.float()))
 
 
 def policy_stats(policy: nn.Module, action_dim: int) -> tuple[Tensor, Tensor]:
@@ -123,6 +160,8 @@ def build_deploy(policy: nn.Module, spec: DeploySpec, lang_table: Tensor) -> Dep
     mean, std = policy_stats(policy, spec.action_dim)
     if lang_table.shape[0] != len(spec.instructions):
         raise ValueError("lang_table rows must match spec.instructions")
+    if spec.use_depth:
+        return DeployPolicyDepth(PolicyCoreDepth(policy), spec, lang_table, mean, std).eval()
     return DeployPolicy(PolicyCore(policy), spec, lang_table, mean, std).eval()
 
 
@@ -137,7 +176,14 @@ def example_inputs(spec: DeploySpec, batch: int = 1, seed: int = 0) -> tuple[Ten
     intrinsic = K.expand(batch, n, 3, 3).clone()
     extrinsic = torch.eye(4).expand(batch, n, 4, 4).clone()
     extrinsic[..., :3, 3] = torch.randn(batch, n, 3, generator=g) * 0.1
+    if spec.use_depth:
+        depth = 0.3 + torch.rand(batch, n, h, w, 1, generator=g)
+        return rgb, proprio, instr, intrinsic, extrinsic, depth
     return rgb, proprio, instr, intrinsic, extrinsic
 
 
 INPUT_NAMES: Sequence[str] = ("rgb", "proprio", "instruction", "intrinsic", "extrinsic")
+
+
+def input_names(use_depth: bool) -> list[str]:
+    return list(INPUT_NAMES) + (["depth"] if use_depth else [])

@@ -55,7 +55,7 @@ class EpisodeResult:
 
 # ---------------------------------------------------------------------------- inputs
 def topic_map(policy: ExportedPolicy, opts: EvalOptions) -> TopicMap:
-    return TopicMap.s2r(policy.cameras).update(opts.topics, opts.topics_yaml)
+    return TopicMap.s2r(policy.cameras, depth=policy.use_depth).update(opts.topics, opts.topics_yaml)
 
 
 def check_compatible(ep: LoggedEpisode, policy: ExportedPolicy) -> None:
@@ -70,6 +70,11 @@ def check_compatible(ep: LoggedEpisode, policy: ExportedPolicy) -> None:
                 f"Camera {cam!r} ({cs.topic}) in {ep.path.name} delivers {img.shape[1]}x{img.shape[0]} images, "
                 f"but {policy.path.name} expects {w}x{h} (sidecar). Record at the policy's resolution or "
                 "re-export the policy for this camera resolution.")
+        if policy.use_depth:
+            d = ep.depth[cam].depth(0)
+            if d.shape[:2] != (h, w):
+                raise S2RError(f"Depth of camera {cam!r} in {ep.path.name} is {d.shape[1]}x{d.shape[0]}, "
+                               f"but {policy.path.name} expects {w}x{h}.")
         if cs.calib_size is not None and tuple(cs.calib_size) != (w, h):
             raise S2RError(f"Camera {cam!r}: calibration is for {cs.calib_size[0]}x{cs.calib_size[1]} "
                            f"but the policy expects {w}x{h} images.")
@@ -136,15 +141,21 @@ def camera_matrices(ep: LoggedEpisode, policy: ExportedPolicy) -> tuple[np.ndarr
 
 
 def observation(ep: LoggedEpisode, policy: ExportedPolicy, t_ns: int, max_age_ns: int) -> tuple | None:
-    """(rgb [N,H,W,3], proprio [P]) the policy would have had at ``t_ns``; None if a stream has
-    not delivered yet or is stale."""
-    frames = []
+    """(rgb [N,H,W,3], proprio [P], depth [N,H,W,1] or None) the policy would have had at
+    ``t_ns``; None if a stream has not delivered yet or is stale."""
+    frames, depths = [], []
     for cam in policy.cameras:
         cs = ep.cameras[cam]
         i = latest_at(cs.times, t_ns)
         if i < 0 or t_ns - cs.times[i] > max_age_ns:
             return None
         frames.append(cs.frame(i))
+        if policy.use_depth:
+            ds = ep.depth[cam]
+            k = latest_at(ds.times, t_ns)
+            if k < 0 or t_ns - ds.times[k] > max_age_ns:
+                return None
+            depths.append(ds.depth(k))
     j = latest_at(ep.joint_times, t_ns)
     if j < 0 or t_ns - ep.joint_times[j] > max_age_ns:
         return None
@@ -153,7 +164,7 @@ def observation(ep: LoggedEpisode, policy: ExportedPolicy, t_ns: int, max_age_ns
         k = latest_at(ep.tcp_times, t_ns)
         tcp = ep.tcp_pose[k] if k >= 0 else None
     proprio = build_proprio(policy.sidecar, ep.joint_pos[j], ep.joint_vel[j], tcp, ep.path.name)
-    return np.stack(frames), proprio
+    return np.stack(frames), proprio, (np.stack(depths) if depths else None)
 
 
 # ---------------------------------------------------------------------------- replay
@@ -180,7 +191,8 @@ def replay(ep: LoggedEpisode, policy: ExportedPolicy, opts: EvalOptions) -> Epis
             chunk = None
             if obs is not None:
                 t0 = time.perf_counter()
-                chunk = policy(obs[0][None], obs[1][None], idx, K[None], E[None])[0]
+                depth = None if obs[2] is None else obs[2][None]
+                chunk = policy(obs[0][None], obs[1][None], idx, K[None], E[None], depth)[0]
                 infer += time.perf_counter() - t0
                 queries += 1
         if chunk is None or ci >= n_exec:

@@ -17,6 +17,10 @@ def spec_from_interface(iface: dict[str, Any], policy_cfg: dict[str, Any], n_exe
     if not 1 <= n_execute <= chunk:
         raise S2RError(f"n_execute must be between 1 and the policy's chunk ({chunk}), got {n_execute}.")
     pol_cams = list(policy_cfg.get("cameras", iface["camera_names"]))
+    if policy_cfg.get("use_depth"):
+        no_depth = [c for c in pol_cams if not iface["camera_calibration"].get(c, {}).get("has_depth")]
+        if no_depth:
+            raise S2RError(f"The policy uses depth but the env gives none for cameras {no_depth}.")
     if sorted(pol_cams) != sorted(iface["camera_names"]):
         raise S2RError(f"The policy was trained on cameras {pol_cams}, the env rig has {iface['camera_names']}.")
     return DeploySpec(
@@ -25,7 +29,7 @@ def spec_from_interface(iface: dict[str, Any], policy_cfg: dict[str, Any], n_exe
         proprio_dim=int(policy_cfg["proprio_dim"]), action_dim=int(policy_cfg["action_dim"]), chunk=chunk,
         n_execute=n_execute, action_low=iface["action_low"], action_high=iface["action_high"],
         instructions=iface["instructions"], control_mode=iface["control_mode"],
-        action_units=iface["action_units"])
+        action_units=iface["action_units"], use_depth=bool(policy_cfg.get("use_depth", False)))
 
 
 def sidecar_meta(iface: dict[str, Any], extra: dict[str, Any]) -> dict[str, Any]:
@@ -71,9 +75,6 @@ def export_run(run_dir: str | Path, out_dir: str | Path | None = None, checkpoin
     run = Path(run_dir)
     policy, cfg, which = load_run_policy(run, stage, checkpoint)
     pcfg = to_dict(policy.config)
-    if pcfg.get("use_depth"):
-        raise S2RError("This policy uses depth input; the deploy module takes RGB only so far. "
-                       "Export a policy trained with policy.use_depth=false.")
     own_env = env is None
     if own_env:
         from s2r.envs.make import make_env

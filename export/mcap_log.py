@@ -381,17 +381,20 @@ class TopicMap:
 
     images: dict[str, str]
     calibration: dict[str, str] = field(default_factory=dict)
+    depth: dict[str, str] = field(default_factory=dict)    # only for policies that take depth
     joint_states: str = "/robot/joint_states"
     action: str | None = "/policy/action"
     instruction: str | None = "/episode/instruction"
     tf: str | None = "/tf"
 
     @classmethod
-    def s2r(cls, cameras: Sequence[str]) -> "TopicMap":
+    def s2r(cls, cameras: Sequence[str], depth: bool = False) -> "TopicMap":
         return cls(images={c: f"/cam/{c}/image" for c in cameras},
-                   calibration={c: f"/cam/{c}/calibration" for c in cameras})
+                   calibration={c: f"/cam/{c}/calibration" for c in cameras},
+                   depth={c: f"/cam/{c}/depth" for c in cameras} if depth else {})
 
-    KEYS = ("image.<camera>", "calibration.<camera>", "joint_states", "action", "instruction", "tf")
+    KEYS = ("image.<camera>", "calibration.<camera>", "depth.<camera>", "joint_states", "action",
+            "instruction", "tf")
 
     def apply(self, key: str, topic: str | None) -> None:
         key = key.strip()
@@ -402,11 +405,12 @@ class TopicMap:
                 self.images.pop(cam, None)
             else:
                 self.images[cam] = topic
-        elif head == "calibration" and cam:
+        elif head in ("calibration", "depth") and cam:
+            table = self.calibration if head == "calibration" else self.depth
             if topic is None:
-                self.calibration.pop(cam, None)
+                table.pop(cam, None)
             else:
-                self.calibration[cam] = topic
+                table[cam] = topic
         elif key in ("joint_states", "action", "instruction", "tf") and not cam:
             if key == "joint_states" and topic is None:
                 raise S2RError("The joint_states topic cannot be empty: the policy needs proprioception.")
@@ -427,7 +431,8 @@ class TopicMap:
         return self
 
     def wanted(self) -> set[str]:
-        t = set(self.images.values()) | set(self.calibration.values()) | {self.joint_states}
+        t = set(self.images.values()) | set(self.calibration.values()) | set(self.depth.values())
+        t |= {self.joint_states}
         return t | {x for x in (self.action, self.instruction, self.tf) if x}
 
 
@@ -581,6 +586,9 @@ class CameraStream:
     def frame(self, i: int) -> np.ndarray:
         return decode_image(self.msgs[i], self.schema, f"{self.topic} message {i}")
 
+    def depth(self, i: int) -> np.ndarray:
+        return decode_depth(self.msgs[i], self.schema, f"{self.topic} message {i}")
+
 
 @dataclass
 class LoggedEpisode:
@@ -596,6 +604,7 @@ class LoggedEpisode:
     tcp_times: np.ndarray | None = None
     tcp_pose: np.ndarray | None = None      # [T, 4, 4] tcp in base frame
     cam_pose: dict[str, np.ndarray] = field(default_factory=dict)   # last base->cam optical
+    depth: dict[str, CameraStream] = field(default_factory=dict)
     world_base: np.ndarray | None = None
     instruction: str | None = None
     metadata: dict[str, str] = field(default_factory=dict)
@@ -628,6 +637,23 @@ def decode_image(msg: Any, schema: str, where: str) -> np.ndarray:
     conv = {"bgr8": cv2.COLOR_BGR2RGB, "rgba8": cv2.COLOR_RGBA2RGB, "bgra8": cv2.COLOR_BGRA2RGB,
             "mono8": cv2.COLOR_GRAY2RGB}.get(enc)
     return np.ascontiguousarray(cv2.cvtColor(img, conv) if conv is not None else img)
+
+
+def decode_depth(msg: Any, schema: str, where: str) -> np.ndarray:
+    """foxglove.RawImage / sensor_msgs/msg/Image depth (16UC1 mm or 32FC1 m) -> float32 [H, W, 1] m."""
+    if schema not in ("foxglove.RawImage", "sensor_msgs/msg/Image"):
+        raise S2RError(f"{where}: depth must be a foxglove.RawImage or sensor_msgs/msg/Image, not {schema!r}.")
+    enc, h, w = str(msg.encoding), int(msg.height), int(msg.width)
+    kinds = {"16UC1": ("<u2", 1e-3), "mono16": ("<u2", 1e-3), "32FC1": ("<f4", 1.0)}
+    if enc not in kinds:
+        raise S2RError(f"{where}: depth encoding {enc!r} is not supported. Accepted: 16UC1/mono16 (mm), 32FC1 (m).")
+    dtype, scale = kinds[enc]
+    if getattr(msg, "is_bigendian", 0):
+        dtype = ">" + dtype[1:]
+    data = np.frombuffer(bytes(msg.data), dtype)
+    if data.size < h * w:
+        raise S2RError(f"{where}: {data.size} depth values for a {w}x{h} image.")
+    return (data[: h * w].reshape(h, w, 1).astype(np.float32) * np.float32(scale))
 
 
 def _calibration(msg: Any, schema: str) -> tuple[np.ndarray, tuple[int, int]]:
@@ -696,6 +722,12 @@ def load_episode(path: str | os.PathLike, topics: TopicMap, joint_names: Sequenc
             cal = raw.series[ctopic]
             cs.K, cs.calib_size = _calibration(cal.msgs[0], cal.schema)
         cams[cam] = cs
+    depth: dict[str, CameraStream] = {}
+    for cam, topic in topics.depth.items():
+        s = raw.series.get(topic)
+        if s is None or not s.msgs:
+            raise _missing_topic(f"depth (camera {cam!r})", topic, raw, f"depth.{cam}")
+        depth[cam] = CameraStream(cam, topic, s.times(), s.msgs, s.schema)
 
     js = raw.series.get(topics.joint_states)
     if js is None or not js.msgs:
@@ -734,7 +766,7 @@ def load_episode(path: str | os.PathLike, topics: TopicMap, joint_names: Sequenc
     ep = LoggedEpisode(raw.path, cams, want, js.times(), np.asarray(pos, np.float64),
                        np.asarray(vel, np.float64), a_times,
                        np.asarray(actions, np.float64).reshape(len(actions), -1), chunk,
-                       metadata=raw.metadata.get("episode", {}), problem=raw.problem)
+                       metadata=raw.metadata.get("episode", {}), problem=raw.problem, depth=depth)
     _load_tf(ep, raw, topics)
     if topics.instruction and topics.instruction in raw.series:
         m = raw.series[topics.instruction].msgs[0]

@@ -11,7 +11,7 @@ from typing import Sequence
 import numpy as np
 import torch
 
-from s2r.export.deploy import INPUT_NAMES
+from s2r.export.deploy import INPUT_NAMES, input_names
 from s2r.io import atomic_path
 
 
@@ -32,9 +32,9 @@ def _quiet_exporter():
             lg.setLevel(lv)
 
 
-def save_onnx(ep: torch.export.ExportedProgram, path: str | Path) -> None:
+def save_onnx(ep: torch.export.ExportedProgram, path: str | Path, use_depth: bool = False) -> None:
     with _quiet_exporter(), atomic_path(path) as tmp:
-        prog = torch.onnx.export(ep, input_names=list(INPUT_NAMES), output_names=["action"], dynamo=True)
+        prog = torch.onnx.export(ep, input_names=input_names(use_depth), output_names=["action"], dynamo=True)
         prog.save(str(tmp))
 
 
@@ -52,7 +52,8 @@ class OrtPolicy:
         self.inputs = [i.name for i in self.session.get_inputs()]
 
     def __call__(self, *args: torch.Tensor | np.ndarray) -> np.ndarray:
-        feed = {n: (a.numpy() if isinstance(a, torch.Tensor) else a) for n, a in zip(INPUT_NAMES, args)}
+        names = list(INPUT_NAMES) + ["depth"]
+        feed = {n: (a.numpy() if isinstance(a, torch.Tensor) else a) for n, a in zip(names, args)}
         return self.session.run(None, {n: feed[n] for n in self.inputs})[0]
 
     @property

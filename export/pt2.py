@@ -7,7 +7,7 @@ from pathlib import Path
 import torch
 import torch.nn as nn
 
-from s2r.export.deploy import INPUT_NAMES
+from s2r.export.deploy import input_names
 from s2r.export.torchscript import quiet_torchscript
 
 MAX_BATCH = 64
@@ -17,7 +17,7 @@ def to_exported_program(module: nn.Module, example: tuple[torch.Tensor, ...]) ->
     """Export with a dynamic batch dimension. The example batch must be >= 2: torch.export
     specialises size-1 dimensions to constants."""
     batch = torch.export.Dim("batch", min=1, max=MAX_BATCH)
-    dyn = {name: {0: batch} for name in INPUT_NAMES}
+    dyn = {name: {0: batch} for name in input_names(len(example) > 5)}
     with torch.no_grad(), quiet_torchscript():
         return torch.export.export(module.eval(), example, dynamic_shapes=dyn)
 

@@ -123,7 +123,8 @@ class PolicyActor:
             rgb = np.stack([c["rgb"] for c in cams])[None]
             K = np.stack([c["intrinsic"] for c in cams])[None]
             E = np.stack([c["extrinsic"] for c in cams])[None]
-            self.queue = list(self.policy(rgb, obs["proprio"][None], self.instr, K, E)[0])
+            depth = np.stack([c["depth"] for c in cams])[None] if all("depth" in c for c in cams) else None
+            self.queue = list(self.policy(rgb, obs["proprio"][None], self.instr, K, E, depth)[0])
             self.index = 0
         a = self.queue[self.index]
         self.index += 1

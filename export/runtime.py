@@ -36,6 +36,7 @@ class ExportedPolicy:
         self.camera_hw = tuple(self.sidecar["spec"]["camera_hw"])
         self.action_dim = int(self.sidecar["action"]["dim"])
         self.instructions: list[str] = list(self.sidecar["instructions"])
+        self.use_depth = bool(self.sidecar.get("use_depth", False))
         for _ in range(warmup):  # TorchScript optimises on its first calls; keep that out of timings
             self(*self.zeros())
 
@@ -45,7 +46,7 @@ class ExportedPolicy:
         K = np.broadcast_to(np.eye(3, dtype=np.float32), (batch, n, 3, 3))
         E = np.broadcast_to(np.eye(4, dtype=np.float32), (batch, n, 4, 4))
         return (np.zeros((batch, n, h, w, 3), np.uint8), np.zeros((batch, int(self.sidecar["proprio_dim"])), np.float32),
-                np.zeros((batch,), np.int64), K, E)
+                np.zeros((batch,), np.int64), K, E, np.ones((batch, n, h, w, 1), np.float32))
 
     def _load(self, threads: int):
         if self.runtime == "torchscript":
@@ -72,11 +73,17 @@ class ExportedPolicy:
         return self.instructions.index(text)
 
     def __call__(self, rgb: np.ndarray, proprio: np.ndarray, instruction: np.ndarray, intrinsic: np.ndarray,
-                 extrinsic: np.ndarray) -> np.ndarray:
-        """Batched numpy in (shapes as the sidecar's ``inputs``), actions [B, n_execute, A] out."""
+                 extrinsic: np.ndarray, depth: np.ndarray | None = None) -> np.ndarray:
+        """Batched numpy in (shapes as the sidecar's ``inputs``), actions [B, n_execute, A] out.
+        ``depth`` (metres, [B,N,H,W,1]) is required by policies exported with depth, ignored otherwise."""
         args = (np.ascontiguousarray(rgb, np.uint8), np.ascontiguousarray(proprio, np.float32),
                 np.ascontiguousarray(instruction, np.int64), np.ascontiguousarray(intrinsic, np.float32),
                 np.ascontiguousarray(extrinsic, np.float32))
+        if self.use_depth:
+            if depth is None:
+                raise S2RError(f"{self.path.name} was exported with depth input; no depth was given "
+                               "(the log or env has no depth for its cameras).")
+            args = args + (np.ascontiguousarray(depth, np.float32),)
         if self.runtime == "onnx":
             return np.asarray(self._fn(*args))
         with torch.no_grad():

@@ -47,9 +47,19 @@ def setup(tmp_path_factory):
     ros = record(root / "ros", RecordOptions(image_format="png", max_steps=STEPS, log_format="ros2"), policy=policy,
                  env=env, log=lambda s: None)
     expert = record(root / "expert", RecordOptions(image_format="jpeg", max_steps=STEPS), env=env, log=lambda s: None)
+    # An RGB-D policy (the front rig has depth): exported with a depth input, fed logged depth.
+    from s2r.export.from_run import export_for_env
+    from s2r.export.record import interface
+
+    dcfg = dict(pcfg, use_depth=True)
+    export_for_env(build_policy("chunk_vla", dcfg).eval(), dcfg, interface(env, obs), root / "export_d", 4,
+                   ("torchscript",), log=lambda s: None)
+    own_d = record(root / "own_d", RecordOptions(image_format="png", max_steps=8),
+                   policy=ExportedPolicy(root / "export_d" / "policy.pt"), env=env, log=lambda s: None)
     env.close()
     return {"root": root, "policy": root / "export" / "policy.pt", "own": own[0], "ros": ros[0],
-            "expert": expert[0], "side": policy.sidecar}
+            "expert": expert[0], "side": policy.sidecar, "policy_d": root / "export_d" / "policy.pt",
+            "own_d": own_d[0]}
 
 
 def test_own_actions_score_zero_error(setup, tmp_path):
@@ -63,6 +73,15 @@ def test_own_actions_score_zero_error(setup, tmp_path):
     assert "| ALL |" in report and "gripper_acc" in report
     assert (tmp_path / "plots" / f"{setup['own'].stem}.png").stat().st_size > 1000
     assert (tmp_path / "metrics.csv").read_text().count("\n") == 3
+
+
+def test_depth_policy_reads_logged_depth(setup, tmp_path):
+    r = evaluate_logs(setup["policy_d"], [setup["own_d"]], tmp_path, log=lambda s: None)["overall"]
+    # Depth is logged in whole millimetres (16UC1), so "own actions" agree to ~1e-4, not 1e-15.
+    assert r["frames"] == 8 and r["mse_all"] < 1e-6
+    with pytest.raises(S2RError, match=r"depth \(camera 'front'\) topic '/nope'"):
+        evaluate_logs(setup["policy_d"], [setup["own_d"]], tmp_path, EvalOptions(topics=["depth.front=/nope"]),
+                      log=lambda s: None)
 
 
 def test_expert_log_scores_nonzero_error(setup, tmp_path):

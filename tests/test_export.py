@@ -144,3 +144,25 @@ def test_every_runtime_gives_the_same_actions(exported):
     assert abs(outs["policy.onnx"] - outs["policy.pt"]).max() <= 1e-4
     with pytest.raises(S2RError, match="accepted exported policies"):
         ExportedPolicy(out / "policy.json")
+
+
+def test_depth_policy_exports_with_a_depth_input(tmp_path):
+    from s2r.export.runtime import ExportedPolicy
+
+    torch.manual_seed(0)
+    p = build_policy("chunk_vla", {"cameras": ["front"], "image_size": [128, 128], "proprio_dim": 22,
+                                   "action_dim": 4, "chunk": 8, "encoder_channels": [8, 16],
+                                   "d_model": 32, "head_layers": 1, "use_depth": True}).eval()
+    s = spec()
+    s.use_depth = True
+    side = export_policy(p, s, torch.randn(2, 384), tmp_path, formats=("torchscript", "onnx"), log=lambda m: None)
+    assert side["use_depth"] and side["inputs"]["depth"]["shape"] == ["B", 1, 160, 160, 1]
+    ex = [t.numpy() for t in example_inputs(s, 1, 3)]
+    assert len(ex) == 6
+    a = ExportedPolicy(tmp_path / "policy.pt")(*ex)
+    b = ExportedPolicy(tmp_path / "policy.onnx")(*ex)
+    assert abs(a - b).max() <= 1e-4
+    far = ex[:5] + [ex[5] + 1.0]
+    assert abs(ExportedPolicy(tmp_path / "policy.pt")(*far) - a).max() > 0   # depth is used
+    with pytest.raises(S2RError, match="exported with depth input"):
+        ExportedPolicy(tmp_path / "policy.pt")(*ex[:5])
