@@ -17,7 +17,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("logs", nargs="+", metavar="LOG", help="MCAP log file(s)")
     p.add_argument("--out", default="eval_log_report", help="report directory")
     p.add_argument("--topic", action="append", default=[], metavar="KEY=/TOPIC",
-                   help="topic mapping, repeatable; keys image.<cam>, calibration.<cam>, joint_states, "
+                   help="topic mapping, repeatable; keys image.<cam>, calibration.<cam>, depth.<cam>, joint_states, "
                    "action, instruction, tf (defaults: the s2r layout)")
     p.add_argument("--topics", default=None, metavar="YAML", help="topic mapping file with the same keys")
     p.add_argument("--instruction", default=None, help="instruction text (default: the log's)")
