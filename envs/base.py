@@ -56,7 +56,7 @@ class S2RTabletopEnv(BaseEnv):
     def __init__(self, *args, robot: str = "panda", cameras: str = "front", rand: str = "L0",
                  image_size: tuple[int, int] = (128, 128), transfer: Any = None,
                  stereo_baseline: float = 0.06, stereo_depth: str = "none", depth_noise: bool = True,
-                 **kwargs):
+                 shader: str = "minimal", **kwargs):
         self.robot_spec = get_robot(robot)
         self.rig = RIGS.get(cameras)
         self.level = get_level(rand)
@@ -67,6 +67,12 @@ class S2RTabletopEnv(BaseEnv):
             from s2r.errors import unknown_name
             raise unknown_name("stereo depth mode", stereo_depth, ["none", "sgbm", "sim"])
         self.stereo_depth = stereo_depth
+        if shader not in ("minimal", "default"):
+            from s2r.errors import unknown_name
+            raise unknown_name("shader", shader, ["minimal", "default"])
+        # "minimal" (fast) shades with lights and base colour; "default" (PBR, ~2x slower)
+        # also shows L3's roughness / metallic / specular
+        self.shader = shader
         self.depth_noise = StructuredLightNoise() if depth_noise else None
         origin, rot, scale = workspace_frame(self.robot_spec.base_xyz, self.robot_spec.spawn_center_xy,
                                                self.robot_spec.reach)
@@ -204,14 +210,14 @@ class S2RTabletopEnv(BaseEnv):
             pose = sapien.Pose(self._camera_matrix(cam, {})) if cam.mount == "static" else sapien.Pose(self._wrist_matrix(cam, {}))
             mount = self.agent.tcp if cam.mount == "wrist" else None
             out.append(CameraConfig(cam.name, pose, w, h, math.radians(cam.fovy_deg), 0.01, 10.0,
-                                    mount=mount, shader_pack="minimal"))
+                                    mount=mount, shader_pack=self.shader))
         return out
 
     @property
     def _default_human_render_camera_configs(self):
         front = next(c for c in RIGS.get("front").cameras)
         return CameraConfig("render_camera", sapien.Pose(self._camera_matrix(front, {})), 256, 256,
-                            math.radians(front.fovy_deg), 0.01, 10.0, shader_pack="minimal")
+                            math.radians(front.fovy_deg), 0.01, 10.0, shader_pack=self.shader)
 
     def _camera_matrix(self, cam: CamSpec, draw: dict) -> np.ndarray:
         eye = self.ws_to_world(cam.eye) + np.asarray(draw.get("camera.eye_offset", (0, 0, 0)))
@@ -373,6 +379,12 @@ class S2RTabletopEnv(BaseEnv):
         obs["cameras"] = self.render_rig()
         return obs
 
+    def _sim_depth(self, rc) -> np.ndarray:
+        """Simulator depth in metres: minimal packs int16 millimetres, default float metres."""
+        if self.shader == "minimal":
+            return -rc.get_picture("PositionSegmentation")[..., 2].astype(np.float32) / 1000.0
+        return -rc.get_picture("Position")[..., 2].astype(np.float32)
+
     def render_rig(self) -> dict[str, dict[str, torch.Tensor]]:
         """Render only the rig's cameras and build rgb / depth (m) / intrinsic / extrinsic."""
         for obj in self._hidden_objects:
@@ -385,10 +397,12 @@ class S2RTabletopEnv(BaseEnv):
             rc = sensor.camera._render_cameras[0]
             want_depth = cam.depth or (self.rig.stereo and cam.name == "left" and self.stereo_depth == "sim")
             rgb = rc.get_picture("Color")[..., :3]
+            if rgb.dtype != np.uint8:  # default shader: float colour in [0, 1]
+                rgb = (np.clip(rgb, 0, 1) * 255).astype(np.uint8)
             rgb = self._transfer.image(rgb)
             entry: dict[str, Any] = {"rgb": rgb}
             if want_depth:
-                depth = -rc.get_picture("PositionSegmentation")[..., 2].astype(np.float32) / 1000.0
+                depth = self._sim_depth(rc)
                 if cam.depth and self.depth_noise is not None and cam.depth_model == "structured_light":
                     depth = self.depth_noise.apply(depth, float(rc.get_intrinsic_matrix()[0, 0]), self._noise_rng)
                 entry["depth"] = depth[..., None]

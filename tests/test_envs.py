@@ -291,3 +291,19 @@ def test_envs_list_and_preview(tmp_path, capsys):
     img = cv2.imread(str(png))
     assert img.shape == (2 * 64, 2 * 64, 3)
     assert img[:64].std() > 5 and not np.array_equal(img[:64], img[64:])
+
+
+def test_default_shader_matches_minimal_geometry(front):
+    """The PBR shader (for L3 reflections) yields the same uint8/metre contract and scene."""
+    env = _make(rand="L2", shader="default", depth_noise=False)
+    try:
+        a, _ = env.reset(seed=5)
+        front.unwrapped.depth_noise, saved = None, front.unwrapped.depth_noise
+        b, _ = front.reset(seed=5)
+        front.unwrapped.depth_noise = saved
+        assert a["cameras"]["front"]["rgb"].dtype == np.uint8
+        da, db = a["cameras"]["front"]["depth"], b["cameras"]["front"]["depth"]
+        assert np.median(np.abs(da - db)) < 0.002
+        np.testing.assert_allclose(a["cameras"]["front"]["extrinsic"], b["cameras"]["front"]["extrinsic"], atol=1e-6)
+    finally:
+        env.close()
