@@ -104,16 +104,21 @@ def test_export_rejects_unknown_format(tmp_path):
 
 
 TORCH_ONLY = r"""
-import importlib.util, sys
-sys.path.append(sys.argv[1])                 # torch's site-packages only, no site hooks
-assert importlib.util.find_spec("s2r") is None, "s2r must not be importable here"
+import importlib.abc, sys
+sys.path.append(sys.argv[1])                 # torch's site-packages, no site hooks (-I -S)
+
+class Block(importlib.abc.MetaPathFinder):   # as if nothing but torch were installed
+    def find_spec(self, name, path=None, target=None):
+        if name.split(".")[0] in ("s2r", "mani_skill", "sapien", "torchrl", "tensordict", "onnx", "onnxruntime", "gymnasium"):
+            raise ImportError(f"{name} is not installed here")
+
+sys.meta_path.insert(0, Block())
 import torch
 m = torch.jit.load(sys.argv[2])
 inp = torch.load(sys.argv[3])
 idx = m.instruction_index("push the cube")
 out = m(inp["rgb"], inp["proprio"], torch.tensor([idx]), inp["intrinsic"], inp["extrinsic"])
-torch.save({"out": out, "idx": idx}, sys.argv[4])
-print("ok")
+torch.save({"out": out, "idx": idx, "mods": sorted(k for k in sys.modules if k.startswith("s2r"))}, sys.argv[4])
 """
 
 
@@ -126,7 +131,7 @@ def test_torchscript_loads_where_only_torch_is_installed(exported, tmp_path):
                         str(tmp_path / "in.pt"), str(tmp_path / "res.pt")], capture_output=True, text=True, timeout=120)
     assert r.returncode == 0, r.stderr[-2000:]
     res = torch.load(tmp_path / "res.pt")
-    assert res["idx"] == 1
+    assert res["idx"] == 1 and res["mods"] == []
     eager = build_deploy(make_policy(), spec(), lang)
     with torch.no_grad():
         ref = eager(rgb, proprio, torch.tensor([1]), K, E)
