@@ -24,7 +24,7 @@ def visual_triangles(env) -> int:
         for obj in link._objs:
             entity = obj.entity
             for comp in entity.components:
-                if type(comp).__name__ == "RenderBodyComponent":
+                if type(comp).__name__ == "RenderBodyComponent" and comp.is_enabled:
                     for shape in comp.render_shapes:
                         for part in shape.parts:
                             n += len(part.get_triangles())
@@ -34,7 +34,7 @@ def visual_triangles(env) -> int:
 class Probe:
     """One robot alone in the sandbox scene with its 128x128 camera."""
 
-    def __init__(self, uid: str):
+    def __init__(self, uid: str, hide_robot: bool = False):
         import gymnasium as gym
         import s2r.robots.sandbox  # noqa: F401
 
@@ -42,6 +42,12 @@ class Probe:
                             render_backend="cpu", sim_backend="physx_cpu")
         self.env.reset(seed=0)
         self.u = self.env.unwrapped
+        if hide_robot:  # the same scene without the robot's visuals: the per-frame floor
+            for link in self.u.agent.robot.links:
+                for obj in link._objs:
+                    for comp in obj.entity.components:
+                        if type(comp).__name__ == "RenderBodyComponent":
+                            comp.disable()
         self.cam = self.u.scene.sensors["base_camera"].camera
         self.triangles = visual_triangles(self.env)
         self.times: list[float] = []
@@ -70,9 +76,11 @@ def main(argv=None) -> int:
 
     names = args.robots or ROBOTS.names()
     rows = [("panda (ManiSkill stock)", "panda")] + [(f"{n} (s2r)", ROBOTS.get(n).agent_uid) for n in names]
+    rows.append(("no robot (scene floor)", "floor"))
     import numpy as np
 
-    probes = [Probe(uid) for _, uid in rows]
+    probes = [Probe(uid) if uid != "floor" else Probe(ROBOTS.get(names[0]).agent_uid, hide_robot=True)
+              for _, uid in rows]
     for p in probes:                      # warm-up
         for _ in range(10):
             p.frame(record=False)
@@ -83,6 +91,7 @@ def main(argv=None) -> int:
     results = [(label, uid, 1000.0 * float(np.median(p.times)), 1000.0 * float(np.median(p.cpu)), p.triangles)
                for (label, uid), p in zip(rows, probes)]
     base, base_cpu = results[0][2], results[0][3]
+    floor = results[-1][2]
     import sapien
 
     dev = sapien.render.get_device_summary().strip().splitlines()
@@ -95,10 +104,16 @@ def main(argv=None) -> int:
         load = ""
     print(f"wall = elapsed ms per frame{load}; cpu = process CPU ms per frame, all renderer threads "
           "(robust to other load on the machine)")
+    print("robot ms = wall ms minus the same scene without a robot: the render cost the robot adds")
     print(f"{'robot':26s} {'agent uid':16s} {'triangles':>10s} {'wall ms':>8s} {'speed-up':>9s} "
-          f"{'cpu ms':>8s} {'speed-up':>9s}")
+          f"{'cpu ms':>8s} {'speed-up':>9s} {'robot ms':>9s} {'speed-up':>9s}")
     for label, uid, ms, cpu, tris in results:
-        print(f"{label:26s} {uid:16s} {tris:10d} {ms:8.2f} {base / ms:8.1f}x {cpu:8.2f} {base_cpu / cpu:8.1f}x")
+        if uid == "floor":
+            print(f"{label:26s} {uid:16s} {tris:10d} {ms:8.2f} {'':9s} {cpu:8.2f}")
+            continue
+        rob = max(ms - floor, 1e-3)
+        print(f"{label:26s} {uid:16s} {tris:10d} {ms:8.2f} {base / ms:8.1f}x {cpu:8.2f} {base_cpu / cpu:8.1f}x "
+              f"{rob:9.2f} {(base - floor) / rob:8.1f}x")
     return 0
 
 

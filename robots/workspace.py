@@ -20,6 +20,8 @@ import numpy as np
 # yaw of the tcp about world z in the "pointing down" pose each arm reaches naturally
 # (fingers closing along world y for the Panda and WidowX, along world x for PIPER at q6 = 0)
 DOWN_YAW = {"panda": 0.0, "piper": math.pi / 2, "widowx": math.pi}
+# footprint radius of each base (points inside are marked 'o': the IK ignores collisions)
+BASE_RADIUS = {"panda": 0.12, "piper": 0.08, "widowx": 0.08}
 
 
 def down_rotation(yaw: float) -> np.ndarray:
@@ -104,14 +106,25 @@ def report(name: str, step: float = 0.05) -> str:
     bx, by, _ = spec.base_xyz
     xs = np.round(np.arange(bx, bx + spec.reach + 1e-9, step), 3)
     ys = np.round(np.arange(-0.3, 0.3 + 1e-9, step), 3)
-    lines = [f"{name}: base at {spec.base_xyz}, tcp pointing down; '#' reachable within joint limits; "
-             f"spawn box x {spec.spawn_center_xy[0]}+-{spec.spawn_half_extent_xy[0]}, "
-             f"y {spec.spawn_center_xy[1]}+-{spec.spawn_half_extent_xy[1]}"]
+    (cx, cy), (hx, hy) = spec.spawn_center_xy, spec.spawn_half_extent_xy
+    lines = [f"{name}: base at {spec.base_xyz}; tcp pointing down; '#' reachable within the joint limits, "
+             f"'S' reachable and inside the spawn box (x {cx}+-{hx}, y {cy}+-{hy}), 's' spawn box but "
+             f"NOT reachable, 'o' base footprint; columns x = {xs[0]:+.2f} .. {xs[-1]:+.2f} m, step {step}"]
     for z in (spec.cube_half_size, spec.cube_half_size + 0.05, spec.cube_half_size + 0.10, 0.20):
         g = grid(name, z, xs, ys)
-        lines.append(f"  z = {z:.3f} m" + (f"   x from {xs[0]:+.2f} to {xs[-1]:+.2f} step {step}"))
+        lines.append(f"  tcp z = {z:.3f} m")
         for i in range(len(ys) - 1, -1, -1):
-            lines.append(f"   y {ys[i]:+.2f} " + "".join("#" if v else "." for v in g[i]))
+            row = []
+            for j, x in enumerate(xs):
+                y = ys[i]
+                inside = abs(x - cx) <= hx + 1e-9 and abs(y - cy) <= hy + 1e-9
+                if math.hypot(x - bx, y - by) < BASE_RADIUS[name]:
+                    row.append("o")
+                elif inside:
+                    row.append("S" if g[i, j] else "s")
+                else:
+                    row.append("#" if g[i, j] else ".")
+            lines.append(f"   y {ys[i]:+.2f} " + "".join(row))
     return "\n".join(lines)
 
 

@@ -98,3 +98,92 @@ def test_ee_delta_pos_moves_in_si_units(name, sandbox):
     for _ in range(3):
         env.step(np.array([0, 0, 0, 1.0], np.float32))
     assert agent.tcp_pose.p[0, 1].item() - p1[1] == pytest.approx(0.05, abs=0.012)
+
+
+@pytest.mark.parametrize("name", AVAILABLE)
+def test_ee_delta_pose_rotates_about_tcp(name, sandbox):
+    from s2r.robots.kinematics import rotvec
+
+    env = sandbox(name, "pd_ee_delta_pose")
+    agent = env.unwrapped.agent
+    assert env.action_space.shape == (7,)
+    T0 = agent.tcp_pose.to_transformation_matrix()[0].numpy().astype(np.float64)
+    for _ in range(6):
+        env.step(np.array([0, 0, 0, 0, 0, 0.05, 1.0], np.float32))  # yaw about base z
+    for _ in range(4):
+        env.step(np.array([0, 0, 0, 0, 0, 0, 1.0], np.float32))
+    T1 = agent.tcp_pose.to_transformation_matrix()[0].numpy().astype(np.float64)
+    r = rotvec(T1[:3, :3] @ T0[:3, :3].T)
+    assert r[2] == pytest.approx(0.3, rel=0.25) and abs(r[0]) < 0.02 and abs(r[1]) < 0.02
+    assert np.linalg.norm(T1[:3, 3] - T0[:3, 3]) < 0.005          # about the TCP: it stays put
+
+
+@pytest.mark.parametrize("name", AVAILABLE)
+def test_joint_modes_and_gripper(name, sandbox):
+    spec = get_robot(name)
+    n = spec.arm_dof
+    env = sandbox(name, "pd_joint_pos")
+    agent = env.unwrapped.agent
+    assert env.action_space.shape == (n + 1,)
+    q_rest = np.array(spec.rest_qpos[:n], np.float32)
+    target = q_rest + 0.1
+    for _ in range(15):
+        env.step(np.r_[target, -1.0].astype(np.float32))           # close the gripper too
+    q = agent.robot.get_qpos()[0, :n].numpy()
+    np.testing.assert_allclose(q, target, atol=0.02)
+    assert float(agent.gripper_opening[0]) < 0.003                 # closed (nothing in between)
+    for _ in range(15):
+        env.step(np.r_[target, 1.0].astype(np.float32))
+    assert float(agent.gripper_opening[0]) == pytest.approx(spec.gripper_stroke, abs=0.003)
+
+    env = sandbox(name, "pd_joint_delta_pos")
+    assert env.action_space.shape == (n + 1,)
+    np.testing.assert_allclose(env.action_space.high[:n], 0.1)
+    q0 = agent_q = env.unwrapped.agent.robot.get_qpos()[0, :n].numpy().copy()
+    for _ in range(5):
+        env.step(np.r_[np.full(n, 0.02), 1.0].astype(np.float32))
+    for _ in range(5):
+        env.step(np.r_[np.zeros(n), 1.0].astype(np.float32))
+    agent_q = env.unwrapped.agent.robot.get_qpos()[0, :n].numpy()
+    np.testing.assert_allclose(agent_q - q0, 0.1, atol=0.03)
+
+
+def test_cli_lists_robots(capsys):
+    from s2r.cli import main
+
+    assert main(["robots"]) == 0
+    out = capsys.readouterr().out
+    for name in ("panda", "piper", "widowx", "s2r_panda", "s2r_piper", "s2r_widowx250s"):
+        assert name in out
+    assert main(["robots", "piper", "--json"]) == 0
+    import json
+
+    d = json.loads(capsys.readouterr().out)
+    assert d["dof"] == 6 and d["gripper_stroke_m"] == pytest.approx(0.07) and d["visual_triangles"] > 0
+    assert len(d["joints"]) == 8 and "pd_ee_delta_pos" in d["actions"]
+    assert main(["robots", "nope"]) == 2
+
+
+def test_masses_as_published_and_inertias_valid():
+    published = {  # kg
+        "piper": {"link1": 0.71, "link2": 1.16, "link3": 0.5, "link4": 0.38, "link5": 0.383, "link6": 0.007,
+                  "gripper_base": 0.45, "link7": 0.025, "link8": 0.025},
+        "widowx": {"base_link": 0.538736, "shoulder_link": 0.480879, "upper_arm_link": 0.430811,
+                   "upper_forearm_link": 0.234589, "lower_forearm_link": 0.220991, "wrist_link": 0.084957,
+                   "gripper_link": 0.072885},
+        "panda": {"panda_link1": 4.970684, "panda_link2": 0.646926, "panda_hand": 0.73},
+    }
+    for name, masses in published.items():
+        root = ET.parse(get_robot(name).urdf_path).getroot()
+        for link in root.iter("link"):
+            inertial = link.find("inertial")
+            if link.get("name") in masses:
+                assert float(inertial.find("mass").get("value")) == pytest.approx(masses[link.get("name")])
+            if inertial is None:
+                continue
+            i = inertial.find("inertia")
+            ixx, iyy, izz, ixy, ixz, iyz = (float(i.get(k)) for k in ("ixx", "iyy", "izz", "ixy", "ixz", "iyz"))
+            I = np.array([[ixx, ixy, ixz], [ixy, iyy, iyz], [ixz, iyz, izz]])
+            ev = np.sort(np.linalg.eigvalsh(I))
+            assert ev[0] > 0, (name, link.get("name"))
+            assert ev[0] + ev[1] >= ev[2] * (1 - 1e-6), (name, link.get("name"))
