@@ -42,8 +42,8 @@ def _default_policy() -> dict[str, Any]:
 
 @dataclass
 class BCSection:
-    steps: int = 6000
-    batch_size: int = 64
+    steps: int = 3000
+    batch_size: int = 32
     lr: float = 1e-3
     weight_decay: float = 1e-4
     warmup_steps: int = 200
@@ -64,14 +64,15 @@ class PPOSection:
     workers: int = 2                     # collector worker processes (1 torch thread each)
     epochs: int = 4
     minibatch: int = 100
-    lr: float = 5e-5                     # actor (fine-tuning: small)
+    lr: float = 3e-5                     # actor (fine-tuning: small)
     critic_lr: float = 1e-3
     critic_warmup_batches: int = 2       # first batches train the critic only
     gamma: float = 0.95
     lmbda: float = 0.9
     clip: float = 0.2
     entropy_coef: float = 0.0
-    init_log_std: float = -2.0           # log std of the exploration noise, in normalised action units
+    init_log_std: float = -1.0           # log std of the exploration noise, in normalised action units
+    target_kl: float = 0.05              # stop the epoch loop of a batch once approx. KL exceeds this
     bc_coef: float = 1.0                 # weight of ||actor - frozen imitation policy||², decays linearly
     bc_decay_frames: int = 8000          # ... to 0 over this many frames
     max_grad_norm: float = 0.5

@@ -34,6 +34,8 @@ class LangLookup:
         self.table = table.float().clone()
 
     def __call__(self, ids: Tensor) -> Tensor:
+        if ids.shape[-1:] == (1,):  # GymWrapper stores the scalar id as shape [1]
+            ids = ids[..., 0]
         return self.table[ids.long().clamp(0, self.table.shape[0] - 1)]
 
 
@@ -167,9 +169,13 @@ def train_ppo(policy: nn.Module, cfg, env_cfg: dict[str, Any], tasks: list[str],
     env_fns = [functools.partial(make_ppo_env, tasks[i % len(tasks)], env_cfg, rand, tables[tasks[i % len(tasks)]])
                for i in range(cfg.workers)]
     remaining = cfg.total_frames - frames
+    from torchrl.weight_update import SharedMemWeightSyncScheme
+
+    # atomic: workers act with a private copy that changes only at update_policy_weights_()
     collector = MultiSyncCollector(env_fns, policy=actor, frames_per_batch=cfg.frames_per_batch,
                                    total_frames=remaining, num_sub_threads=1, num_threads=cfg.threads,
-                                   cat_results="stack")
+                                   cat_results="stack",
+                                   weight_sync_schemes={"policy": SharedMemWeightSyncScheme(atomic=True)})
     bar = tqdm(total=cfg.total_frames, initial=frames, desc="ppo", unit="frame", disable=not progress,
                dynamic_ncols=True)
     t_collect = time.time()
@@ -217,9 +223,11 @@ def _update(data: TensorDict, actor_mean, critic, reference, loss_mod, gae, opt,
         ref = [ref_mod(*[flat.get(k)[i:i + 100] for k in keys])[0] for i in range(0, flat.numel(), 100)]
         flat.set("ref_loc_norm", torch.cat(ref))
     sums: dict[str, float] = {}
-    n_mb = 0
+    n_mb, stopped = 0, 0.0
     params = [p for g in opt.param_groups for p in g["params"]]
     for _ in range(cfg.epochs):
+        if stopped:
+            break
         perm = torch.randperm(flat.numel())
         for i in range(0, flat.numel(), cfg.minibatch):
             mb = flat[perm[i:i + cfg.minibatch]]
@@ -240,10 +248,13 @@ def _update(data: TensorDict, actor_mean, critic, reference, loss_mod, gae, opt,
                 if k in out.keys():
                     sums[k] = sums.get(k, 0.0) + float(out[k].detach().mean())
             n_mb += 1
+            if not critic_only and float(out["kl_approx"].detach().mean()) > cfg.target_kl:
+                stopped = 1.0  # early stop (as in CleanRL's target_kl): the policy moved enough
+                break
     stats = {k: v / max(n_mb, 1) for k, v in sums.items()}
     stats.update(reward_mean=float(reward.mean()), success_step_frac=float(success.mean()),
                  success_rate=float(success[done].mean()) if done.any() else float("nan"),
                  episodes_done=float(done.sum()), bc_weight=bc_w, update_s=time.time() - t0,
-                 log_std=float(actor_mean.module.log_std.mean()),
-                 critic_only=float(critic_only))
+                 log_std=float(actor_mean.module.log_std.detach().mean()),
+                 critic_only=float(critic_only), kl_stop=stopped, minibatches=float(n_mb))
     return stats
