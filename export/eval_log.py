@@ -213,7 +213,9 @@ def replay(ep: LoggedEpisode, policy: ExportedPolicy, opts: EvalOptions) -> Epis
     res = EpisodeResult(ep.path.name, np.asarray(preds, np.float64), np.asarray(recs, np.float64),
                         np.asarray(ts), skipped, queries, infer, time.perf_counter() - t_start, notes=notes)
     res.metrics = action_metrics(res.pred, res.rec, policy.sidecar.get("control_mode", ""), opts)
-    res.metrics.update(frames=len(preds), queries=queries, skipped=skipped, query_mode=mode,
+    res.metrics.update(episode={k: ep.metadata[k] for k in ("robot", "task", "seed", "success", "policy")
+                                if k in ep.metadata},
+                       frames=len(preds), queries=queries, skipped=skipped, query_mode=mode,
                        fps=len(preds) / max(res.total_s, 1e-9), policy_hz=queries / max(infer, 1e-9))
     return res
 
@@ -298,10 +300,14 @@ def write_report(results: Sequence[EpisodeResult], overall: dict[str, Any], poli
     out = Path(out_dir)
     (out / "plots").mkdir(parents=True, exist_ok=True)
     layout = policy.sidecar["action"].get("layout") or [f"a{i}" for i in range(policy.action_dim)]
-    cols = ["log", "frames", "mse_all", "mae_all", "ci_mse", "direction_acc", "gripper_acc",
+    cols = ["log", "recorded by", "success", "frames", "mse_all", "mae_all", "ci_mse", "direction_acc", "gripper_acc",
             "gripper_acc_events", "gripper_events", "skipped", "fps"]
-    rows = [[r.name] + [r.metrics.get(c) for c in cols[1:]] for r in results]
-    rows.append(["ALL"] + [overall.get(c) for c in cols[1:]])
+    def ep_info(r: EpisodeResult) -> list:
+        e = r.metrics.get("episode", {})
+        return [e.get("policy"), e.get("success")]
+
+    rows = [[r.name] + ep_info(r) + [r.metrics.get(c) for c in cols[3:]] for r in results]
+    rows.append(["ALL", None, None] + [overall.get(c) for c in cols[3:]])
     lines = [f"# eval-log: {policy.path.name} ({policy.runtime})", "",
              f"{len(results)} log(s), {overall['frames']} scored actions, {overall['fps']:.1f} frames/s "
              f"end to end, policy {overall['policy_hz']:.1f} queries/s.", "",
