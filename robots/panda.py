@@ -52,5 +52,6 @@ SPEC = ROBOTS.register("panda")(RobotSpec(
     visual_triangles=int(asset_info("panda").get("visual_triangles", 0)),
     flange_link="panda_link8",
     urdf_path=str(URDF),
-    workspace="see docs/robots.md",
+    workspace="top-down over the spawn box up to tcp z 0.40 m; 0.15-0.77 m from the base at table height (docs/robots.md)",
+    max_tcp_z=0.40,
 ))

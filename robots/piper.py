@@ -53,5 +53,6 @@ SPEC = ROBOTS.register("piper")(RobotSpec(
     visual_triangles=int(asset_info("piper").get("visual_triangles", 0)),
     flange_link="link6",
     urdf_path=str(URDF),
-    workspace="see docs/robots.md",
+    workspace="top-down over the spawn box up to tcp z 0.10 m (wrist +-70 deg); 0.08-0.44 m from the base at table height (docs/robots.md)",
+    max_tcp_z=0.10,
 ))

@@ -25,6 +25,8 @@ class RobotSpec:
     flange_link: str = ""          # URDF link of the arm's tool flange (before the gripper)
     urdf_path: str = ""            # the shipped URDF
     workspace: str = ""            # reachable workspace above the table (text, see docs/robots.md)
+    max_tcp_z: float = 0.30        # m: highest tcp (table z=0) reachable pointing down over the whole
+                                   # spawn box; cap carry/goal heights with it (PIPER: 0.10)
 
 
 ROBOTS: Registry[RobotSpec] = Registry("robot", populate="s2r.robots.all")

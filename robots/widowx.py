@@ -54,5 +54,6 @@ SPEC = ROBOTS.register("widowx")(RobotSpec(
     visual_triangles=int(asset_info("widowx").get("visual_triangles", 0)),
     flange_link="ee_arm_link",
     urdf_path=str(URDF),
-    workspace="see docs/robots.md",
+    workspace="top-down over the spawn box up to tcp z 0.30 m; 0.08-0.48 m from the base at table height (docs/robots.md)",
+    max_tcp_z=0.30,
 ))

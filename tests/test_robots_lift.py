@@ -73,5 +73,5 @@ def test_spawn_box_inside_topdown_workspace(name):
     (cx, cy), (hx, hy) = spec.spawn_center_xy, spec.spawn_half_extent_xy
     for x in (cx - hx, cx, cx + hx):
         for y in (cy - hy, cy, cy + hy):
-            for z in (spec.cube_half_size, spec.cube_half_size + 0.06):
+            for z in (spec.cube_half_size, spec.cube_half_size + 0.06, spec.max_tcp_z):
                 assert topdown_ik(name, (x, y, z)) is not None, (x, y, z)
