@@ -89,6 +89,9 @@ class DeployPolicy(nn.Module):
         self.register_buffer("action_high", torch.tensor(spec.action_high, dtype=torch.float32))
         sx, sy = self.pol_w / self.cam_w, self.pol_h / self.cam_h
         self.register_buffer("k_scale", torch.tensor([[sx, sx, sx], [sy, sy, sy], [1.0, 1.0, 1.0]]))
+        # Pixel centres (align_corners=False): u' = s*u + (s - 1)/2, so cx shifts as well.
+        self.register_buffer("k_shift", torch.tensor([[0.0, 0.0, (sx - 1) / 2], [0.0, 0.0, (sy - 1) / 2],
+                                                      [0.0, 0.0, 0.0]]))
 
     @torch.jit.export
     def instruction_index(self, name: str) -> int:
@@ -106,7 +109,7 @@ class DeployPolicy(nn.Module):
         # Kept as float 0..255 (policies call .float()): rounding back to uint8 would turn
         # 1e-7 runtime differences into whole grey levels and break artifact parity.
         x = x.clamp(0.0, 255.0).permute(0, 2, 3, 1)
-        return x.reshape(b, n, self.pol_h, self.pol_w, 3), intrinsic * self.k_scale
+        return x.reshape(b, n, self.pol_h, self.pol_w, 3), intrinsic * self.k_scale + self.k_shift
 
     def _check(self, rgb: Tensor, proprio: Tensor) -> None:
         torch._assert(rgb.dim() == 5, "rgb must be uint8 [B, N, H, W, 3]")

@@ -88,7 +88,8 @@ def test_deploy_module_post_processing():
             rgb.reshape(2, 160, 160, 3).permute(0, 3, 1, 2).float(), size=(128, 128), mode="bilinear",
             align_corners=False, antialias=True).permute(0, 2, 3, 1).unsqueeze(1)
         chunk = p.predict_chunk({"rgb": small, "proprio": proprio, "lang": lang[instr],
-                                 "intrinsic": K * 0.8 * torch.tensor([[1, 1, 1], [1, 1, 1], [1.25, 1.25, 1.25]]),
+                                 "intrinsic": K * 0.8 * torch.tensor([[1, 1, 1], [1, 1, 1], [1.25, 1.25, 1.25]])
+                                 + torch.tensor([[0, 0, -0.1], [0, 0, -0.1], [0, 0, 0]]),
                                  "extrinsic": E})
     ref = (chunk[:, :4] * p.action_std + p.action_mean).clamp(torch.tensor(s.action_low), torch.tensor(s.action_high))
     assert out.shape == (2, 4, 4)
