@@ -314,7 +314,6 @@ def widowx_chain():
     j = {row[0]: row for row in P.WX250S_JOINTS}
     elbow = np.array(j["elbow"][1])
     fr, wa, wr = j["forearm_roll"][1][0], j["wrist_angle"][1][0], j["wrist_rotate"][1][0]
-    x_fingers = P.WX250S_EE_ARM + P.WX250S_FINGERS
     tip = P.WX250S_EE_GRIPPER
     prims = {
         "base_link": [box((-0.015, 0, 0.03), (0.12, 0.10, 0.06), B),
@@ -360,7 +359,6 @@ def widowx_chain():
         # tcp: same point as ee_gripper_link, axes turned so z points out of the gripper (y = finger axis)
         JointDef("tcp_joint", "fixed", "ee_gripper_link", "tcp", transform((0, 0, 0), rot_y(math.pi / 2))),
     ]
-    del x_fingers
     return links, joints
 
 
@@ -385,8 +383,11 @@ BUILDERS = {"panda": build_panda, "piper": build_piper, "widowx": build_widowx}
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("robots", nargs="*", default=list(BUILDERS), choices=list(BUILDERS))
+    ap.add_argument("robots", nargs="*", help="panda | piper | widowx (default: all)")
     args = ap.parse_args(argv)
+    bad = [r for r in args.robots if r not in BUILDERS]
+    if bad:
+        ap.error(f"unknown robot(s) {bad}; choose from {list(BUILDERS)}")
     for r in args.robots or list(BUILDERS):
         info = BUILDERS[r]()
         size = sum(p.stat().st_size for p in (ASSETS / r).rglob("*") if p.is_file())
