@@ -23,6 +23,7 @@ from s2r.domain_rand import get_level, sample_draw
 from s2r.domain_rand.transfer import TransferConfig, TransferState, parse_transfer
 from s2r.envs import scene as S
 from s2r.envs.cameras import RIGS, CamSpec, StructuredLightNoise, intrinsic_from_fov, look_at_matrix, sgbm_depth, workspace_frame
+from s2r.errors import unknown_name
 from s2r.robots import get_robot
 
 TABLE_HEIGHT = 0.75  # m, floor is at z = -TABLE_HEIGHT
@@ -64,11 +65,9 @@ class S2RTabletopEnv(BaseEnv):
         self.transfer_cfg: TransferConfig = parse_transfer(transfer)
         self.stereo_baseline = float(stereo_baseline)
         if stereo_depth not in ("none", "sgbm", "sim"):
-            from s2r.errors import unknown_name
             raise unknown_name("stereo depth mode", stereo_depth, ["none", "sgbm", "sim"])
         self.stereo_depth = stereo_depth
         if shader not in ("minimal", "default"):
-            from s2r.errors import unknown_name
             raise unknown_name("shader", shader, ["minimal", "default"])
         # "minimal" (fast) shades with lights and base colour; "default" (PBR, ~2x slower)
         # also shows L3's roughness / metallic / specular
@@ -86,6 +85,11 @@ class S2RTabletopEnv(BaseEnv):
     def set_level(self, rand: str) -> None:
         """Switch the randomization level; takes effect at the next reset (no rebuild)."""
         self.level = get_level(rand)
+
+    def set_transfer(self, transfer: Any) -> None:
+        """Switch transfer randomization groups; takes effect at the next reset."""
+        self.transfer_cfg = parse_transfer(transfer)
+        self._transfer = TransferState(self.transfer_cfg)
 
     # ------------------------------------------------------------------ geometry helpers
     @property

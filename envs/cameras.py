@@ -131,15 +131,16 @@ class StructuredLightNoise:
         valid = (z > self.min_depth) & (z < self.max_depth)
         scale = z.shape[1] / 128.0
         fb = fx * self.baseline
-        disp = np.where(valid, fb / np.maximum(z, 1e-6), 0.0)
-        disp = disp + rng.normal(0.0, self.disparity_sigma * scale, size=z.shape)
+        disp = np.where(valid, np.float32(fb) / np.maximum(z, np.float32(1e-6)), np.float32(0.0))
+        disp = disp + rng.standard_normal(z.shape, dtype=np.float32) * np.float32(self.disparity_sigma * scale)
         disp = np.round(disp / self.subpixel) * self.subpixel
         out = np.where(valid & (disp > 0), fb / np.maximum(disp, 1e-6), 0.0).astype(np.float32)
         # edges: max neighbour jump (3x3 dilate minus erode) above threshold
         jump = cv2.dilate(z, np.ones((3, 3), np.uint8)) - cv2.erode(z, np.ones((3, 3), np.uint8))
         edges = jump > self.edge_threshold
-        out[edges & (rng.random(z.shape) < self.edge_dropout)] = 0.0
-        holes = (rng.random(z.shape) < self.hole_fraction).astype(np.uint8)
+        u = rng.random(z.shape, dtype=np.float32)  # one draw serves dropout and holes
+        out[edges & (u < self.edge_dropout)] = 0.0
+        holes = (u > 1.0 - self.hole_fraction).astype(np.uint8)
         if holes.any():
             holes = cv2.dilate(holes, np.ones((2, 2), np.uint8)).astype(bool)
             out[holes] = 0.0

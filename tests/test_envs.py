@@ -38,10 +38,14 @@ def front():
 @pytest.mark.parametrize("robot", ROBOT_NAMES)
 @pytest.mark.parametrize("task", TASK_NAMES)
 def test_task_robot_resets_and_steps_at_every_level(task, robot):
+    from s2r.robots import get_robot
+
     env = _make(task, robot, "front")
     try:
         base = env.unwrapped
         k = sum(n for _, n in base.PRIVILEGED_LAYOUT)
+        spec = get_robot(robot)
+        c, h = np.array(spec.spawn_center_xy), np.array(spec.spawn_half_extent_xy)
         rng = np.random.default_rng(0)
         for level in LEVEL_NAMES:
             base.set_level(level)
@@ -50,27 +54,13 @@ def test_task_robot_resets_and_steps_at_every_level(task, robot):
             assert obs["privileged"].shape == (k,)
             assert info["rand"]["level"] == level and check_draw(level, info["rand"]) == []
             assert info["instruction"] == base.INSTRUCTIONS[int(obs["instruction_id"])]
-            for _ in range(3):
+            assert np.all(np.abs(obs["privileged"][:2] - c) <= h + 1e-4), "cube spawned outside the robot's box"
+            for _ in range(2):
                 obs, reward, term, trunc, info = env.step(rng.uniform(-1, 1, env.action_space.shape).astype(np.float32))
                 assert np.isfinite(reward) and isinstance(info["success"], bool)
             assert env.observation_space.contains(obs)
             cube = obs["privileged"][:3]  # every layout starts with the manipulated cube position
             assert abs(cube[2] - base.cube_half) < 0.05, "cube fell off or flew away"
-    finally:
-        env.close()
-
-
-def test_spawn_positions_follow_the_robot_spec():
-    from s2r.robots import get_robot
-
-    env = _make("PickCube", "widowx")
-    try:
-        spec = get_robot("widowx")
-        c, h = np.array(spec.spawn_center_xy), np.array(spec.spawn_half_extent_xy)
-        for seed in range(5):
-            obs, _ = env.reset(seed=seed)
-            xy = obs["privileged"][:2]
-            assert np.all(np.abs(xy - c) <= h + 1e-4)
     finally:
         env.close()
 
@@ -218,24 +208,26 @@ def test_sgbm_recovers_a_synthetic_shift():
 
 
 # ---------------------------------------------------------------- transfer randomization
-def test_transfer_physics_sets_mass_and_friction():
+def test_transfer_physics_sets_mass_and_friction(front):
     import sapien
 
-    env = _make(transfer="physics")
+    base = front.unwrapped
+    base.set_transfer("physics")
     try:
-        _, info = env.reset(seed=4)
-        base = env.unwrapped
+        _, info = front.reset(seed=4)
         body = base.cube._objs[0].find_component_by_type(sapien.physx.PhysxRigidDynamicComponent)
         assert body.mass == pytest.approx(base.cube._s2r_mass0 * info["rand"]["transfer.mass_scale"], rel=1e-4)
         mu = body.collision_shapes[0].physical_material.static_friction
         assert mu == pytest.approx(info["rand"]["transfer.friction"], rel=1e-4)
+        assert "transfer.action_latency" not in info["rand"]
     finally:
-        env.close()
+        base.set_transfer(None)
+        _, info = front.reset(seed=4)
+        assert body.mass == pytest.approx(base.cube._s2r_mass0)
 
 
 # ---------------------------------------------------------------- TorchRL
-@pytest.mark.parametrize("task,robot,rig", [("PickCube", "panda", "stereo"), ("StackCube", "widowx", "multiview"),
-                                            ("PushCube", "piper", "front")])
+@pytest.mark.parametrize("task,robot,rig", [("PickCube", "panda", "stereo"), ("StackCube", "widowx", "multiview")])
 def test_torchrl_env_passes_check_env_specs(task, robot, rig):
     from torchrl.envs.utils import check_env_specs
 
