@@ -76,14 +76,16 @@ class ExportedPolicy:
                  extrinsic: np.ndarray, depth: np.ndarray | None = None) -> np.ndarray:
         """Batched numpy in (shapes as the sidecar's ``inputs``), actions [B, n_execute, A] out.
         ``depth`` (metres, [B,N,H,W,1]) is required by policies exported with depth, ignored otherwise."""
-        args = (np.ascontiguousarray(rgb, np.uint8), np.ascontiguousarray(proprio, np.float32),
-                np.ascontiguousarray(instruction, np.int64), np.ascontiguousarray(intrinsic, np.float32),
-                np.ascontiguousarray(extrinsic, np.float32))
+        # C-contiguous and writable (torch.from_numpy warns on read-only views, e.g. broadcasts).
+        req = ["C", "W"]
+        args = (np.require(rgb, np.uint8, req), np.require(proprio, np.float32, req),
+                np.require(instruction, np.int64, req), np.require(intrinsic, np.float32, req),
+                np.require(extrinsic, np.float32, req))
         if self.use_depth:
             if depth is None:
                 raise S2RError(f"{self.path.name} was exported with depth input; no depth was given "
                                "(the log or env has no depth for its cameras).")
-            args = args + (np.ascontiguousarray(depth, np.float32),)
+            args = args + (np.require(depth, np.float32, req),)
         if self.runtime == "onnx":
             return np.asarray(self._fn(*args))
         with torch.no_grad():
