@@ -354,11 +354,26 @@ def plot_actions(r: EpisodeResult, layout: Sequence[str], path: Path) -> Path:
     return path
 
 
+def expand_logs(logs: Sequence[str | Path]) -> list[Path]:
+    """Files as given; a directory stands for the ``*.mcap`` files in it."""
+    out: list[Path] = []
+    for p in map(Path, logs):
+        if p.is_dir():
+            found = sorted(p.glob("*.mcap"))
+            if not found:
+                raise S2RError(f"Directory {str(p)!r} has no *.mcap logs.")
+            out += found
+        else:
+            out.append(p)
+    if not out:
+        raise S2RError("No logs given.")
+    return out
+
+
 def evaluate_logs(policy_path: str | Path, logs: Sequence[str | Path], out_dir: str | Path,
                   opts: EvalOptions | None = None, log=print) -> dict[str, Any]:
     opts = opts or EvalOptions()
-    if not logs:
-        raise S2RError("No logs given.")
+    logs = expand_logs(logs)
     policy = ExportedPolicy(policy_path)
     topics = topic_map(policy, opts)
     results = []

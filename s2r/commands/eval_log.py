@@ -14,7 +14,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         "(per-dimension MAE/MSE, translation direction accuracy, gripper accuracy around gripper "
         "changes, interval-restricted MSE, frames/s). Writes report.md, metrics.csv/json and plots.")
     p.add_argument("policy", help="exported policy: policy.pt (TorchScript), policy.pt2 or policy.onnx")
-    p.add_argument("logs", nargs="+", metavar="LOG", help="MCAP log file(s)")
+    p.add_argument("logs", nargs="+", metavar="LOG", help="MCAP log file(s), or directories of them")
     p.add_argument("--out", default="eval_log_report", help="report directory")
     p.add_argument("--topic", action="append", default=[], metavar="KEY=/TOPIC",
                    help="topic mapping, repeatable; keys image.<cam>, calibration.<cam>, depth.<cam>, joint_states, "
