@@ -36,7 +36,7 @@ class S2RWidowX250s(S2RAgent):
     arm_force_limit = [row[5] for row in P.WX250S_JOINTS]
     gripper_stiffness = 5e2
     gripper_damping = 2e1
-    gripper_force_limit = 5
+    gripper_force_limit = 2  # a 5 N squeeze made the grasped cube chatter (forearm_roll ~0.35 rad/s at rest)
 
 
 SPEC = ROBOTS.register("widowx")(RobotSpec(
