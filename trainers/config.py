@@ -53,7 +53,7 @@ class BCSection:
     color_jitter: float = 0.2            # brightness/contrast/saturation amplitude
     ckpt_every: int = 500
     log_every: int = 25
-    threads: int = 2
+    threads: int = 1                     # >1 oversubscribes a shared CPU (OpenMP spin-waits)
 
 
 @dataclass
@@ -78,7 +78,7 @@ class PPOSection:
     max_grad_norm: float = 0.5
     freeze_encoder: bool = True          # fine-tune fusion + head only (CPU budget)
     ckpt_every: int = 1                  # batches
-    threads: int = 2
+    threads: int = 1                     # >1 oversubscribes a shared CPU (OpenMP spin-waits)
 
 
 @dataclass

@@ -239,7 +239,7 @@ def _update(data: TensorDict, actor_mean, critic, reference, loss_mod, gae, opt,
                     loc_norm = actor_mean(mb.select(*actor_mean.in_keys))["loc_norm"]
                     bc = ((loc_norm - mb["ref_loc_norm"]) ** 2).mean()
                     loss = loss + bc_w * bc
-                    sums["bc_term"] = sums.get("bc_term", 0.0) + float(bc)
+                    sums["bc_term"] = sums.get("bc_term", 0.0) + float(bc.detach())
             opt.zero_grad(set_to_none=True)
             loss.backward()
             torch.nn.utils.clip_grad_norm_(params, cfg.max_grad_norm)

@@ -1,0 +1,71 @@
+"""PPO and closed-loop evaluation on the real simulator (small budgets)."""
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+import torch
+
+from s2r.trainers.config import PPOSection
+from s2r.trainers.policies import build_policy
+
+ENV = dict(robot="panda", cameras="stereo", image_size=[128, 128], control_mode="pd_ee_delta_pos")
+
+
+def tiny_policy(proprio_dim: int = 22, privileged_dim: int = 20):
+    torch.manual_seed(0)
+    pol = build_policy("chunk_vla", dict(cameras=["left", "right"], image_size=[128, 128], proprio_dim=proprio_dim,
+                                         action_dim=4, privileged_dim=privileged_dim, chunk=4, encoder_input=64,
+                                         encoder_channels=[8, 16], token_grid=2, d_model=32, head_layers=1))
+    pol.set_normalizer({"mean": torch.zeros(4), "std": torch.tensor([0.02, 0.02, 0.02, 1.0])},
+                       {"mean": torch.zeros(proprio_dim), "std": torch.ones(proprio_dim)})
+    return pol.eval()
+
+
+@pytest.fixture(scope="module")
+def env():
+    from s2r.envs import make_env
+
+    e = make_env("PickCube", "panda", "stereo", "L1", max_episode_steps=6)
+    yield e
+    e.close()
+
+
+def test_run_episode_reports_success_and_frames(env):
+    from s2r.trainers.evaluate import run_episode
+
+    pol = tiny_policy(env.observation_space["proprio"].shape[0], env.observation_space["privileged"].shape[0])
+    r = run_episode(env, pol, seed=1_000_003, execute_steps=2, record=True,
+                    lang_fn=lambda s: torch.zeros(384))
+    assert r["steps"] == 6 and len(r["frames"]) == 7
+    assert r["frames"][0].shape == (128, 256, 3) and r["frames"][0].dtype == np.uint8
+    assert isinstance(r["success_once"], bool) and isinstance(r["success_at_end"], bool)
+    r2 = run_episode(env, pol, seed=1_000_003, execute_steps=2, lang_fn=lambda s: torch.zeros(384))
+    assert r2["return"] == pytest.approx(r["return"])           # seeded: same episode again
+
+
+def test_ppo_smoke_collects_updates_and_checkpoints(tmp_path):
+    from s2r.io import load_torch
+    from s2r.trainers.ppo import train_ppo
+
+    pol = tiny_policy()
+    before = {k: v.clone() for k, v in pol.state_dict().items()}
+    cfg = dataclasses.replace(PPOSection(), total_frames=40, frames_per_batch=20, minibatch=10, epochs=1,
+                              critic_warmup_batches=1, bc_decay_frames=40, threads=1, target_kl=10.0)
+    logged = []
+    ckpt = tmp_path / "ppo_last.pt"
+    train_ppo(pol, cfg, ENV, ["PickCube"], "L0", ckpt, privileged_dim=20, progress=False,
+              log=lambda f, v: logged.append((f, v)))
+    assert [f for f, _ in logged] == [20, 40]
+    first, second = logged[0][1], logged[1][1]
+    assert first["critic_only"] == 1.0 and second["critic_only"] == 0.0
+    assert second["env_steps_per_s"] > 0 and np.isfinite(second["loss_objective"])
+    assert "bc_term" in second and 0 < second["bc_weight"] <= 1
+    ck = load_torch(ckpt)
+    assert ck["frames"] == 40 and ck["batches"] == 2
+    # encoder frozen, head fine-tuned
+    after = pol.state_dict()
+    assert torch.equal(after["encoder.stem.0.weight"], before["encoder.stem.0.weight"])
+    assert not torch.equal(after["head.out.weight"], before["head.out.weight"])
+    assert all(p.requires_grad for p in pol.parameters())   # unfrozen again for later use
