@@ -62,6 +62,19 @@ def run_steps(env, n: int, seed: int) -> float:
     return time.perf_counter() - t
 
 
+def render_ms(env, n: int) -> float:
+    """Median ms to produce one step's camera observations (render + readback + our depth
+    model for s2r; ManiSkill's sensor pipeline for stock), physics excluded."""
+    base = env.unwrapped
+    fn = base.render_rig if hasattr(base, "render_rig") else base._get_obs_sensor_data
+    times = []
+    for _ in range(n):
+        t = time.perf_counter()
+        fn()
+        times.append((time.perf_counter() - t) * 1000)
+    return statistics.median(times)
+
+
 def _worker_make(size: int, control: str):
     def thunk():
         import torch
@@ -124,6 +137,7 @@ def main(argv: list[str] | None = None) -> int:
         for n in names:
             rates[n].append(args.steps / run_steps(envs[n], args.steps, r))
         print(f"round {r + 1}: " + ", ".join(f"{n} {rates[n][-1]:.1f}" for n in names), flush=True)
+    rend = {n: render_ms(envs[n], 30) for n in names if n.endswith(("front", "stereo", "multiview", "rgbd"))}
     for e in envs.values():
         e.close()
     med = {n: statistics.median(v) for n, v in rates.items()}
@@ -139,6 +153,11 @@ def main(argv: list[str] | None = None) -> int:
         for other in ("s2r_stereo", "s2r_multiview"):
             if other in med and "stock_rgbd" in med:
                 print(f"  {other} / stock_rgbd = {med[other] / med['stock_rgbd']:6.2f}")
+    print("camera observation cost per step (ms, median of 30, physics excluded):")
+    for n, ms in rend.items():
+        print(f"  {n:14} {ms:7.2f}")
+    if "s2r_front" in rend and "stock_rgbd" in rend:
+        print(f"  stock_rgbd / s2r_front render = {rend['stock_rgbd'] / rend['s2r_front']:.1f}x")
     if args.workers > 1:
         one = vector_rate(1, args.steps, args.size)
         many = vector_rate(args.workers, args.steps, args.size)
