@@ -55,7 +55,9 @@ class PushCubeEnv(S2RTabletopEnv):
         # the cube starts in the half of the spawn box nearer the robot so the target stays in reach
         uv = np.asarray(draw["object.xy"]) * np.array([0.5, 1.0]) - np.array([0.5, 0.0])
         cube_xy = self.spawn_to_world(uv)
-        self.place_actor(self.cube, cube_xy, self.cube_half, draw["object.yaw"])
+        # ManiSkill's PushCube-v1 spawns the cube square to the push; a cube turned further than
+        # ~15 deg is pushed on an edge and spins off narrow fingers (PIPER), so yaw is scaled down
+        self.place_actor(self.cube, cube_xy, self.cube_half, float(draw["object.yaw"]) / 12.0)
         ux, uy = self.ws_rot[:2, 0], self.ws_rot[:2, 1]
         dist = self.goal_radius + 0.1 * min(self.ws_scale, 1.0)
         lateral = 0.3 * self.goal_radius * float(draw["goal.xy"][1])

@@ -8,6 +8,7 @@ from typing import Callable
 import numpy as np
 
 OPEN, CLOSED = 1.0, -1.0
+STALL_STEPS, STALL_DIST = 3, 0.001  # no more than 1 mm of TCP motion in 3 steps = stalled
 
 
 @dataclass
@@ -23,6 +24,9 @@ class Phase:
     min_steps: int = 0
     max_steps: int = 40
     until: Callable[[dict], bool] | None = None  # extra exit condition
+    speed: float | None = None  # m per step cap for this phase (default: the expert's max_speed)
+    stall_ends: bool = True     # an unreachable waypoint (joint limits) ends the phase once the
+    # TCP has stopped moving, instead of idling until max_steps
 
 
 class WaypointExpert(ABC):
@@ -47,7 +51,7 @@ class WaypointExpert(ABC):
         self.half = float(self.spec.cube_half_size)
         self._phases = self.phases()
         self._i, self._n = 0, 0
-        self._grip = OPEN
+        self._trail: list[np.ndarray] = []
 
     def unpack(self, obs: dict) -> dict:
         v = np.asarray(obs["privileged"], float)
@@ -62,10 +66,16 @@ class WaypointExpert(ABC):
 
     def act(self, obs: dict) -> np.ndarray:
         s = self.unpack(obs)
+        self._trail = (self._trail + [s["tcp_pos"].copy()])[-STALL_STEPS - 1:]
         phase = self._advance(s)
         err = phase.target(s) - s["tcp_pos"]
-        delta = np.clip(self.gain * err, -self.step_bound, self.step_bound)
+        bound = self.step_bound if phase.speed is None else np.minimum(self.step_bound, phase.speed)
+        delta = np.clip(self.gain * err, -bound, bound)
         return np.concatenate([delta, [phase.grip]]).astype(np.float32)
+
+    def _stalled(self) -> bool:
+        return (self._n > STALL_STEPS and len(self._trail) > STALL_STEPS
+                and np.linalg.norm(self._trail[-1] - self._trail[0]) < STALL_DIST)
 
     def _advance(self, s: dict) -> Phase:
         while True:
@@ -74,6 +84,8 @@ class WaypointExpert(ABC):
             reached = np.linalg.norm(phase.target(s) - s["tcp_pos"]) < phase.tol
             if phase.until is not None:
                 reached = reached or phase.until(s)
+            if phase.stall_ends and phase.tol > 0:
+                reached = reached or self._stalled()
             last = self._i == len(self._phases) - 1
             if last or not ((reached and self._n > phase.min_steps) or self._n > phase.max_steps):
                 return phase
