@@ -299,3 +299,33 @@ def test_default_shader_matches_minimal_geometry(front):
         np.testing.assert_allclose(a["cameras"]["front"]["extrinsic"], b["cameras"]["front"]["extrinsic"], atol=1e-6)
     finally:
         env.close()
+
+
+def test_pickcube_success_is_reachable_and_reported():
+    """A privileged scripted pick (above cube, descend, close, carry to goal) reaches success,
+    so the success rule, the goal placement and the privileged layout agree."""
+    env = _make("PickCube", "panda", obs_mode="state_dict")
+    try:
+        obs, info = env.reset(seed=0)
+        assert not info["success"]
+        phase, closed = 0, 0
+        for _ in range(60):
+            p = obs["privileged"]
+            cube, goal, tcp = p[0:3], p[7:10], p[10:13]
+            target = [cube + [0, 0, 0.06], cube, tcp, goal][phase]
+            grip = 1.0 if phase < 2 else -1.0
+            d = target - tcp
+            if phase == 0 and np.linalg.norm(d) < 0.01:
+                phase = 1
+            elif phase == 1 and np.linalg.norm(d) < 0.006:
+                phase = 2
+            elif phase == 2:
+                closed += 1
+                phase = 3 if closed > 6 else 2
+            obs, reward, term, trunc, info = env.step(np.append(np.clip(d, -0.05, 0.05), grip).astype(np.float32))
+            if info["success"]:
+                break
+        assert info["success"] and term and reward == pytest.approx(1.0)
+        assert obs["privileged"][-1] == 1.0  # is_grasped while holding at the goal
+    finally:
+        env.close()
