@@ -43,6 +43,8 @@ class PickCubeEnv(S2RTabletopEnv):
     def _place_objects(self, draw: dict) -> None:
         self.place_actor(self.cube, self.spawn_to_world(draw["object.xy"]), self.cube_half, draw["object.yaw"])
         z = self.cube_half + float(draw["goal.height"]) * self.MAX_GOAL_HEIGHT * min(self.ws_scale, 1.0)
+        # keep the goal where the gripper can still point down (PIPER's wrist stops it at ~0.1 m)
+        z = min(z, max(self.robot_spec.max_tcp_z - 0.01, 2 * self.cube_half))
         self.goal_site.set_position([*self.spawn_to_world(draw["goal.xy"]), z])
 
     def evaluate(self):
