@@ -260,11 +260,13 @@ def stage_ppo(cfg: TrainConfig, run_dir: Path, logger, progress: bool) -> torch.
     ckpt = run_dir / "checkpoints" / "ppo_last.pt"
     if ckpt.is_file():
         logger.rewind("ppo", int(load_torch(ckpt)["frames"]))
-    tasks = cfg.env.tasks if policy.config.privileged_dim > 0 else cfg.env.tasks[:1]
-    priv = policy.config.privileged_dim
-    if priv == 0:
-        raise S2RError("PPO needs the privileged state of a single task layout; these tasks differ "
-                       "(set ppo.enabled=false, or train one task).")
+    # The critic reads privileged state, whose layout is per task: fine-tune on the tasks that
+    # share the first task's layout (all of them when their dims agree).
+    dims = [int(ds.episode(0)["obs", "privileged"].shape[-1]) for ds in open_demos(run_dir)]
+    priv = dims[0]
+    tasks = [t for t, d in zip(cfg.env.tasks, dims) if d == priv]
+    if len(tasks) < len(cfg.env.tasks):
+        print(f"[ppo] fine-tuning on {', '.join(tasks)} (privileged layouts differ across tasks)")
     env_cfg = dict(robot=cfg.env.robot, cameras=cfg.env.cameras, image_size=cfg.env.image_size,
                    control_mode=cfg.env.control_mode)
     policy = train_ppo(policy, cfg.ppo, env_cfg, tasks, cfg.env.rand, ckpt, privileged_dim=priv,
