@@ -286,15 +286,16 @@ def write_report(cfg: TrainConfig, run_dir: Path, prog: Progress) -> None:
              "## Evaluation", "", (run_dir / "eval.md").read_text() if rows else "(none)", "",
              "## Wall time (s)", ""]
     lines += [f"- {k}: {v:.0f}" for k, v in times.items()]
-    lines += [f"- total: {sum(times.values()):.0f}", f"- peak RSS of the main process: "
-              f"{_peak_rss_mb():.0f} MiB", "", "![curves](curves.png)", ""]
+    lines += [f"- total: {sum(times.values()):.0f}", f"- peak RSS: main process {_peak_rss_mb():.0f} MiB, "
+              f"largest worker {_peak_rss_mb(children=True):.0f} MiB", "", "![curves](curves.png)", ""]
     write_text_atomic(run_dir / "README.md", "\n".join(lines))
 
 
-def _peak_rss_mb() -> float:
+def _peak_rss_mb(children: bool = False) -> float:
     import resource
 
-    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+    who = resource.RUSAGE_CHILDREN if children else resource.RUSAGE_SELF
+    return resource.getrusage(who).ru_maxrss / 1024.0
 
 
 def run_pipeline(run_dir: Path, progress: bool = True) -> Path:
@@ -329,7 +330,8 @@ def run_pipeline(run_dir: Path, progress: bool = True) -> Path:
             elif stage == "eval_ppo":
                 stage_eval(cfg, run_dir, "ppo", logger, progress)
             elif stage == "report":
-                prog.mark("report", 0.0, peak_rss_mb=_peak_rss_mb())
+                prog.mark("report", 0.0, peak_rss_mb=_peak_rss_mb(),
+                          peak_worker_rss_mb=_peak_rss_mb(children=True))
                 write_report(cfg, run_dir, prog)
                 continue
             prog.mark(stage, time.time() - t0)
