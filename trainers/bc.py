@@ -41,20 +41,20 @@ class ChunkData:
         return b
 
 
-def _keep_keys(ep: TensorDict, cameras: list[str], depth: bool) -> TensorDict:
+def _keep_keys(ep: TensorDict, cameras: list[str], depth: bool, privileged: bool) -> TensorDict:
     obs = ep["obs"]
     cams = {}
     for c in cameras:
         keys = ["rgb", "intrinsic", "extrinsic"] + (["depth"] if depth else [])
         cams[c] = {k: obs["cameras", c, k] for k in keys}
     out = {"cameras": cams, "proprio": obs["proprio"]}
-    if "privileged" in obs.keys():
+    if privileged:  # layouts differ across tasks: only kept when the policy uses them
         out["privileged"] = obs["privileged"]
     return TensorDict(out, batch_size=ep.batch_size)
 
 
 def load_chunk_data(datasets: list, chunk: int, cameras: list[str], depth: bool = False,
-                    only_success: bool = True) -> ChunkData:
+                    privileged: bool = True, only_success: bool = True) -> ChunkData:
     """Concatenate every (successful) episode of ``datasets`` (DemoDatasets) into memory."""
     from s2r.language import embed_instructions
 
@@ -66,7 +66,7 @@ def load_chunk_data(datasets: list, chunk: int, cameras: list[str], depth: bool 
                 continue
             ep = ds.episode(i)
             t = ep.batch_size[0]
-            obs.append(_keep_keys(ep, cameras, depth).clone())  # materialise from memmap
+            obs.append(_keep_keys(ep, cameras, depth, privileged).clone())  # materialise from memmap
             acts.append(torch.as_tensor(ep["action"]).float().clone())
             steps = torch.arange(t)[:, None] + torch.arange(chunk)[None]
             tidx.append(offset + steps.clamp_max(t - 1))

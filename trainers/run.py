@@ -183,7 +183,8 @@ def stage_bc(cfg: TrainConfig, run_dir: Path, logger, progress: bool) -> torch.n
     policy = build_policy_for(cfg, datasets)
     policy.set_normalizer(_merged_stats(datasets, "action"), _merged_stats(datasets, ("obs", "proprio")),
                           _merged_stats(datasets, ("obs", "privileged")) if policy.config.privileged_dim else None)
-    data = load_chunk_data(datasets, policy.config.chunk, policy.config.cameras, depth=policy.config.use_depth)
+    data = load_chunk_data(datasets, policy.config.chunk, policy.config.cameras, depth=policy.config.use_depth,
+                           privileged=policy.config.privileged_dim > 0)
     n_params = sum(p.numel() for p in policy.parameters())
     print(f"[bc] {len(data)} frames from {sum(len(d) for d in datasets)} episodes; "
           f"{cfg.policy.get('name')} with {n_params / 1e6:.2f}M parameters")
