@@ -27,6 +27,7 @@ class DemosSection:
     episodes: int = 100                  # per task
     workers: int = 2
     seed: int = 0                        # demo seeds are seed .. seed+n (eval seeds are disjoint)
+    noise: float = 0.0                   # DART: executed = expert + N(0, noise) (labels stay clean)
     dir: str = ""                        # "" = <runs root>/demos/<task>-<robot>-<rig>-<rand>-<HxW> (shared)
 
 

@@ -111,7 +111,8 @@ def demo_dir(cfg: TrainConfig, task: str, runs_root: Path) -> Path:
         base = Path(cfg.demos.dir)
         return base if len(cfg.env.tasks) == 1 else base / task
     h, w = cfg.env.image_size
-    return runs_root / "demos" / f"{task}-{cfg.env.robot}-{cfg.env.cameras}-{cfg.env.rand}-{h}x{w}-{cfg.env.control_mode}"
+    noise = f"-noise{cfg.demos.noise:g}" if cfg.demos.noise > 0 else ""
+    return runs_root / "demos" / f"{task}-{cfg.env.robot}-{cfg.env.cameras}-{cfg.env.rand}-{h}x{w}-{cfg.env.control_mode}{noise}"
 
 
 def stage_demos(cfg: TrainConfig, run_dir: Path, progress: bool) -> list[str]:
@@ -127,6 +128,7 @@ def stage_demos(cfg: TrainConfig, run_dir: Path, progress: bool) -> list[str]:
         else:
             dcfg = DemoConfig(task=task, robot=cfg.env.robot, cameras=cfg.env.cameras, rand=cfg.env.rand,
                               n=cfg.demos.episodes, seed=cfg.demos.seed, workers=cfg.demos.workers,
+                              noise=cfg.demos.noise,
                               image_size=tuple(cfg.env.image_size), control_mode=cfg.env.control_mode)
             record_demos(dcfg, d, progress=progress)
         paths.append(str(d))
