@@ -37,17 +37,21 @@ class PushCubeExpert(WaypointExpert):
             return np.array([p[0], p[1], z])
 
         def through(s):
-            p = s["goal_pos"] - line(s) * back
+            # aim a little past the target; the phase ends on arrival, not at this waypoint
+            p = s["goal_pos"] - line(s) * (back - self.half)
             return np.array([p[0], p[1], self.push_height()])
 
-        # stop pushing once the cube is well inside the target: pushing on would overshoot it
-        on_target = lambda s: np.linalg.norm((s["goal_pos"] - s["cube_pos"])[:2]) < self.half  # noqa: E731
+        def arrived(s) -> bool:
+            to_goal = (s["goal_pos"] - s["cube_pos"])[:2]
+            # inside 2/3 of the success radius (3 half sizes), or level with the target already
+            return np.linalg.norm(to_goal) < 2 * self.half or float(to_goal @ line(s)[:2]) < 0
+
         stay = lambda s: s["tcp_pos"]  # noqa: E731
         self._line = None
         return [
             Phase("above", lambda s: behind(s, self.half * 2 + self.hover()), CLOSED, tol=0.01, max_steps=40),
             Phase("lower", lambda s: behind(s, self.push_height()), CLOSED, tol=0.005, max_steps=25),
-            Phase("push", through, CLOSED, tol=0.004, max_steps=60, until=on_target, speed=0.01,
+            Phase("push", through, CLOSED, tol=0.0, max_steps=60, until=arrived, speed=0.01,
                   stall_ends=False),
             Phase("hold", stay, CLOSED, tol=0.0, max_steps=10**6),
         ]
