@@ -10,15 +10,16 @@ import time
 from s2r.trainers.demos import DemoConfig, record_demos
 
 
-def timed(workers: int, a) -> tuple[float, int]:
+def timed(workers: int, a) -> tuple[float, float, int]:
+    """(total s, s spent playing after every worker's env was built, steps kept)."""
     out = tempfile.mkdtemp(prefix="s2r-demos-")
     cfg = DemoConfig(task=a.env, robot=a.robot, cameras=a.cameras, rand=a.rand, n=a.n, workers=workers)
-    t = time.time()
-    ds = record_demos(cfg, out, progress=False)
+    t, tm = time.time(), {}
+    ds = record_demos(cfg, out, progress=False, timings=tm)
     dt = time.time() - t
     steps = sum(e["length"] for e in ds.infos)
     shutil.rmtree(out)
-    return dt, steps
+    return dt, tm["record_s"], steps
 
 
 if __name__ == "__main__":
@@ -29,9 +30,9 @@ if __name__ == "__main__":
     ap.add_argument("--cameras", default="stereo")
     ap.add_argument("--rand", default="L2")
     a = ap.parse_args()
-    t1, s1 = timed(1, a)
-    t2, s2 = timed(2, a)
-    print(f"{a.env}/{a.robot}/{a.cameras}/{a.rand}, {a.n} episodes (wall time includes env creation)")
-    print(f"1 worker : {t1:6.1f} s  {s1 / t1:6.1f} steps/s")
-    print(f"2 workers: {t2:6.1f} s  {s2 / t2:6.1f} steps/s")
-    print(f"speed-up : {t1 / t2:.2f}x")
+    t1, r1, s1 = timed(1, a)
+    t2, r2, s2 = timed(2, a)
+    print(f"{a.env}/{a.robot}/{a.cameras}/{a.rand}, {a.n} episodes kept")
+    print(f"1 worker : total {t1:6.1f} s, recording {r1:6.1f} s = {s1 / r1:6.1f} steps/s")
+    print(f"2 workers: total {t2:6.1f} s, recording {r2:6.1f} s = {s2 / r2:6.1f} steps/s")
+    print(f"speed-up : {t1 / t2:.2f}x total, {(s2 / r2) / (s1 / r1):.2f}x recording (after env creation)")

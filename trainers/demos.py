@@ -136,8 +136,10 @@ def _probe_action_dim(cfg: DemoConfig) -> int:
         env.close()
 
 
-def record_demos(cfg: DemoConfig, out_dir: str | os.PathLike, progress: bool = True) -> DemoDataset:
-    """Record until ``cfg.n`` episodes are kept (appending to / resuming ``out_dir``)."""
+def record_demos(cfg: DemoConfig, out_dir: str | os.PathLike, progress: bool = True,
+                 timings: dict | None = None) -> DemoDataset:
+    """Record until ``cfg.n`` episodes are kept (appending to / resuming ``out_dir``).
+    ``timings``, if given, receives ``ready_s`` (env creation) and ``record_s`` (playing)."""
     from tqdm import tqdm
 
     from s2r.envs.make import validate
@@ -175,6 +177,7 @@ def record_demos(cfg: DemoConfig, out_dir: str | os.PathLike, progress: bool = T
             ready += 1
             if ds is None:
                 ds = DemoDataset.create(out_dir, dataset_meta(cfg, msg[2]))
+        t_ready = time.time()
         for _ in range(2 * n_workers):  # two jobs queued per worker keeps both busy
             jobs.put(next_seed); next_seed += 1; in_flight += 1
         while in_flight:
@@ -195,6 +198,8 @@ def record_demos(cfg: DemoConfig, out_dir: str | os.PathLike, progress: bool = T
             bar.set_postfix(success=f"{(attempts - failures) / attempts:.0%}", eps_s=f"{attempts / (time.time() - t0):.2f}")
             if kept + in_flight < cfg.n and attempts + in_flight < max_attempts:
                 jobs.put(next_seed); next_seed += 1; in_flight += 1
+        if timings is not None:
+            timings.update(ready_s=t_ready - t0, record_s=time.time() - t_ready)
         if kept < cfg.n:
             raise RuntimeError(f"only {kept} of {cfg.n} episodes kept after {attempts} attempts "
                                f"({failures} failed): the expert for {cfg.task}/{cfg.robot} at {cfg.rand} "
