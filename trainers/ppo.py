@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import copy
 import functools
+import multiprocessing as mp
 import time
 from pathlib import Path
 from typing import Any, Callable
@@ -172,6 +173,11 @@ def train_ppo(policy: nn.Module, cfg, env_cfg: dict[str, Any], tasks: list[str],
     from torchrl.weight_update import SharedMemWeightSyncScheme
 
     # atomic: workers act with a private copy that changes only at update_policy_weights_()
+    # TorchRL forks when the global start method is 'fork' (it becomes that once anything used
+    # multiprocessing's default context); forking a process that already runs SAPIEN/OpenMP
+    # threads deadlocks the workers, so the collector always spawns.
+    if mp.get_start_method(allow_none=True) != "spawn":
+        mp.set_start_method("spawn", force=True)
     collector = MultiSyncCollector(env_fns, policy=actor, frames_per_batch=cfg.frames_per_batch,
                                    total_frames=remaining, num_sub_threads=1, num_threads=cfg.threads,
                                    cat_results="stack",
