@@ -109,3 +109,16 @@ class WaypointExpert(ABC):
             Phase("descend", at, OPEN, tol=0.005, max_steps=25),
             Phase("close", at, CLOSED, min_steps=4, max_steps=8, tol=1.0),
         ]
+
+    @staticmethod
+    def place_phases(over: Callable[[dict, float], np.ndarray], retreat: Callable[[dict], np.ndarray],
+                     carry: tuple[float, float], lower: tuple[float, float]) -> list[Phase]:
+        """Carry the held object to ``over(s, clearance)``, lower it, release, back off.
+        ``carry``/``lower`` are (clearance, tolerance) in metres."""
+        return [
+            Phase("carry", lambda s: over(s, carry[0]), CLOSED, tol=carry[1], max_steps=50),
+            Phase("lower", lambda s: over(s, lower[0]), CLOSED, tol=lower[1], max_steps=20),
+            Phase("release", lambda s: s["tcp_pos"], OPEN, tol=1.0, min_steps=3, max_steps=6),
+            Phase("retreat", retreat, OPEN, tol=0.01, max_steps=20),
+            Phase("hold", retreat, OPEN, tol=0.0, max_steps=10**6),
+        ]

@@ -4,7 +4,7 @@ from __future__ import annotations
 import numpy as np
 
 from s2r.envs.experts import EXPERTS
-from s2r.envs.experts.base import CLOSED, OPEN, Phase, WaypointExpert
+from s2r.envs.experts.base import CLOSED, Phase, WaypointExpert
 
 
 @EXPERTS.register("PlaceCube")
@@ -24,9 +24,4 @@ class PlaceCubeExpert(WaypointExpert):
 
         return self.grasp_phases() + [
             Phase("lift", lift, CLOSED, tol=0.01, max_steps=20),
-            Phase("carry", lambda s: over_region(s, 0.03), CLOSED, tol=0.006, max_steps=50),
-            Phase("lower", lambda s: over_region(s, 0.002), CLOSED, tol=0.003, max_steps=20),
-            Phase("release", lambda s: s["tcp_pos"], OPEN, tol=1.0, min_steps=3, max_steps=6),
-            Phase("retreat", retreat, OPEN, tol=0.01, max_steps=20),
-            Phase("hold", retreat, OPEN, tol=0.0, max_steps=10**6),
-        ]
+        ] + self.place_phases(over_region, retreat, carry=(0.03, 0.006), lower=(0.002, 0.003))

@@ -4,7 +4,7 @@ from __future__ import annotations
 import numpy as np
 
 from s2r.envs.experts import EXPERTS
-from s2r.envs.experts.base import CLOSED, OPEN, Phase, WaypointExpert
+from s2r.envs.experts.base import CLOSED, Phase, WaypointExpert
 
 
 @EXPERTS.register("StackCube")
@@ -23,9 +23,4 @@ class StackCubeExpert(WaypointExpert):
 
         return self.grasp_phases("cubeA_pos") + [
             Phase("lift", lift, CLOSED, tol=0.01, max_steps=20),
-            Phase("carry", lambda s: over_b(s, 0.02), CLOSED, tol=0.005, max_steps=50),
-            Phase("lower", lambda s: over_b(s, 0.003), CLOSED, tol=0.003, max_steps=20),
-            Phase("release", lambda s: s["tcp_pos"], OPEN, tol=1.0, min_steps=3, max_steps=6),
-            Phase("retreat", retreat, OPEN, tol=0.01, max_steps=20),
-            Phase("hold", retreat, OPEN, tol=0.0, max_steps=10**6),
-        ]
+        ] + self.place_phases(over_b, retreat, carry=(0.02, 0.005), lower=(0.003, 0.003))
