@@ -44,22 +44,23 @@ class Rig:
 
 RIGS: Registry[Rig] = Registry("camera rig")
 
-_FRONT_EYE = (0.42, 0.0, 0.36)
-_FRONT_TARGET = (-0.14, 0.0, 0.04)
+_FRONT_EYE = (0.40, 0.0, 0.40)
+_FRONT_TARGET = (0.0, 0.0, 0.12)
+_FRONT_FOV = 48.0  # frames the spawn box and the goal heights (up to ~0.27 m) with little background
 
 RIGS.register("front")(Rig("front", (
-    CamSpec("front", "static", _FRONT_EYE, _FRONT_TARGET, 58.0, depth=True),
+    CamSpec("front", "static", _FRONT_EYE, _FRONT_TARGET, _FRONT_FOV, depth=True),
 ), doc="one RGB-D camera facing the robot; depth with a structured-light noise model"))
 
 RIGS.register("stereo")(Rig("stereo", (
-    CamSpec("left", "static", _FRONT_EYE, _FRONT_TARGET, 58.0, depth=False, stereo_offset=0.0),
-    CamSpec("right", "static", _FRONT_EYE, _FRONT_TARGET, 58.0, depth=False, stereo_offset=1.0),
+    CamSpec("left", "static", _FRONT_EYE, _FRONT_TARGET, _FRONT_FOV, depth=False, stereo_offset=0.0),
+    CamSpec("right", "static", _FRONT_EYE, _FRONT_TARGET, _FRONT_FOV, depth=False, stereo_offset=1.0),
 ), doc="rectified left/right RGB pair (same K and orientation, right = left + baseline along "
        "camera x; default baseline 6 cm); optional depth on 'left': stereo_depth='sgbm' "
        "(OpenCV SGBM) or 'sim' (simulator depth, for auxiliary losses)", stereo=True))
 
 RIGS.register("multiview")(Rig("multiview", (
-    CamSpec("front", "static", _FRONT_EYE, _FRONT_TARGET, 58.0, depth=True),
+    CamSpec("front", "static", _FRONT_EYE, _FRONT_TARGET, _FRONT_FOV, depth=True),
     CamSpec("side", "static", (0.05, -0.62, 0.5), (-0.08, 0.0, 0.02), 58.0, depth=True),
     CamSpec("wrist", "wrist", (-0.07, 0.0, -0.09), (0.0, 0.0, 0.06), 75.0, depth=True),
 ), doc="front + side RGB-D cameras and an RGB-D wrist camera on the gripper"))
