@@ -1,7 +1,15 @@
-"""PushCube: closed fingers behind the cube on the target->cube line, then push through the
-cube's centre toward the target. Pushing off-centre turns the cube away (a narrow gripper
-like PIPER's loses it), so the approach is aligned with the line through the cube and the target,
-and the push runs slowly along that line."""
+"""PushCube: closed fingers behind the cube on the cube->target line, lowered until the fingertips
+just clear the table, then a straight push along that line, each step shortened along its own
+direction, until the cube is inside the target.
+
+Why the fingertips and not the TCP: PIPER's TCP (finger-pad centre) sits ~2 cm above its
+fingertips, so a TCP height taken from the cube size (0.8 half sizes) drove its fingers into the
+table; the table dragged on them and the IK traded the TCP's xy for the unreachable height. Why
+the step is shortened as a vector: the base expert clips each axis on its own, so a long push
+with a small sideways component started at 45 deg, the fingers left the line and pushed the cube
+off-centre, and it turned and slid off the narrow fingers (PIPER lost 6 cubes in 20). Re-aiming
+the push from the cube's current position every step was tried and is worse: the fingers' own
+sideways motion drags the cube along by friction, which re-aims them further the same way."""
 from __future__ import annotations
 
 import numpy as np
@@ -10,6 +18,9 @@ from s2r.envs.experts import EXPERTS
 from s2r.envs.experts.base import CLOSED, Phase, WaypointExpert
 
 FINGER_CLEARANCE = 0.012  # m between the TCP and the cube face while pushing
+TIP_CLEARANCE = 0.004     # m between the closed fingertips and the table while pushing
+PUSH_SPEED = 0.01         # m per step along the push
+_TIP_DROP: dict[str, float] = {}  # robot -> TCP height above its lowest fingertip point
 
 
 def _unit_xy(v: np.ndarray) -> np.ndarray:
@@ -18,16 +29,46 @@ def _unit_xy(v: np.ndarray) -> np.ndarray:
     return u / n if n > 1e-6 else np.array([1.0, 0.0, 0.0])
 
 
+def _capped(v: np.ndarray, speed: float) -> np.ndarray:
+    """``v`` shortened to at most ``speed`` along its own direction (the base expert clips each
+    axis on its own, which bends a long diagonal move toward 45 deg)."""
+    n = float(np.linalg.norm(v))
+    return v if n <= speed else v * (speed / n)
+
+
+def fingertip_drop(env) -> float:
+    """How far the fingers reach beyond the TCP along the tool axis (TCP +z points out of the
+    hand), from the finger links' collision geometry; pointing down, that is how far below the
+    TCP the fingertips are, whatever pose the arm is in."""
+    from mani_skill.utils.geometry.trimesh_utils import get_component_mesh
+
+    agent = env.unwrapped.agent
+    world_to_tcp = agent.tcp.pose.sp.inv().to_transformation_matrix()
+    reach = 0.0
+    for link in (agent.finger1_link, agent.finger2_link):
+        mesh = get_component_mesh(link._objs[0], to_world_frame=True)
+        reach = max(reach, float(mesh.copy().apply_transform(world_to_tcp).vertices[:, 2].max()))
+    return reach
+
+
 @EXPERTS.register("PushCube")
 class PushCubeExpert(WaypointExpert):
+    def reset(self, env, obs: dict, info: dict) -> None:
+        if self.spec.name not in _TIP_DROP:
+            _TIP_DROP[self.spec.name] = fingertip_drop(env)
+        self.tip_drop = _TIP_DROP[self.spec.name]
+        super().reset(env, obs, info)
+
     def push_height(self) -> float:
-        return max(0.8 * self.half, 0.01)  # fingertips low on the cube, clear of the table
+        # fingertips just above the table: the closed fingers then cover the cube's face from its
+        # bottom edge up, so the push passes below the cube's centre of mass and cannot tip it
+        return max(self.tip_drop + TIP_CLEARANCE, 0.8 * self.half, 0.01)
 
     def phases(self) -> list[Phase]:
         back = self.half + FINGER_CLEARANCE
 
         def line(s) -> np.ndarray:
-            # direction of the push, fixed from the cube's pose before it is touched
+            # the push direction at the start, fixed before the cube is touched (arrival test)
             if self._line is None or self._i < 2:
                 self._line = _unit_xy(s["goal_pos"] - s["cube_pos"])
             return self._line
@@ -36,10 +77,12 @@ class PushCubeExpert(WaypointExpert):
             p = s["cube_pos"] - line(s) * (back + 0.01)
             return np.array([p[0], p[1], z])
 
-        def through(s):
-            # aim a little past the target; the phase ends on arrival, not at this waypoint
+        def push(s):
+            # straight along the line fixed before contact, the step shortened along its own
+            # direction so the fingers stay on the line through the cube's centre
             p = s["goal_pos"] - line(s) * (back - self.half)
-            return np.array([p[0], p[1], self.push_height()])
+            target = np.array([p[0], p[1], self.push_height()])
+            return s["tcp_pos"] + _capped(target - s["tcp_pos"], PUSH_SPEED)
 
         def arrived(s) -> bool:
             to_goal = (s["goal_pos"] - s["cube_pos"])[:2]
@@ -51,7 +94,6 @@ class PushCubeExpert(WaypointExpert):
         return [
             Phase("above", lambda s: behind(s, self.half * 2 + self.hover()), CLOSED, tol=0.01, max_steps=40),
             Phase("lower", lambda s: behind(s, self.push_height()), CLOSED, tol=0.005, max_steps=25),
-            Phase("push", through, CLOSED, tol=0.0, max_steps=60, until=arrived, speed=0.01,
-                  stall_ends=False),
+            Phase("push", push, CLOSED, tol=0.0, max_steps=60, until=arrived, stall_ends=False),
             Phase("hold", stay, CLOSED, tol=0.0, max_steps=10**6),
         ]
