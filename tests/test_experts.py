@@ -12,15 +12,8 @@ from s2r.trainers.demos import play_episode
 SEEDS = [101, 102, 103]
 
 
-# PIPER cannot bring its pointing-down fingertips below ~2 cm near its base, so its push contact
-# sits above the cube's centre and ~30 % of pushes tip the cube away (docs/demos.md).
-KNOWN_WEAK = {("PushCube", "piper"): "PIPER pushes above the cube centre; ~70% expert success"}
-
-
 def cells():
-    return [pytest.param(t, r, marks=pytest.mark.xfail(reason=KNOWN_WEAK[(t, r)], strict=False))
-            if (t, r) in KNOWN_WEAK else (t, r)
-            for t in TASKS.names() for r in ROBOTS.names()]
+    return [(t, r) for t in TASKS.names() for r in ROBOTS.names()]
 
 
 def test_every_task_has_an_expert():
@@ -50,3 +43,31 @@ def test_expert_succeeds_at_L0(task, robot):
 def test_unknown_task_expert_is_clear():
     with pytest.raises(S2RError, match="Accepted values"):
         make_expert("PickCub", "panda")
+
+
+def test_piper_push_stays_on_the_line_with_fingertips_off_the_table():
+    """PIPER's fingertips sit 2 cm below its TCP: the push must keep them off the table and keep
+    the TCP on the cube->target line (seeds the per-axis-clipped expert lost)."""
+    from s2r.envs.experts.push_cube import fingertip_drop
+
+    env = make_env("PushCube", "piper", "front", "L0", obs_mode="state_dict")
+    try:
+        drop = fingertip_drop(env)
+        assert 0.015 < drop < 0.025  # measured from the finger boxes: ~0.020 m
+        expert = make_expert("PushCube", "piper")
+        for seed in (10007, 10008):
+            arrays, summary = play_episode(env, expert, seed)
+            assert summary["success"], f"seed {seed}"
+            s = [expert.unpack({"privileged": p}) for p in arrays["obs"]["privileged"]]
+            line = (s[0]["goal_pos"] - s[0]["cube_pos"])[:2]
+            line /= np.linalg.norm(line)
+            start = s[0]["cube_pos"][:2]
+            touching = [x for x in s if np.linalg.norm(x["tcp_pos"][:2] - x["cube_pos"][:2]) < 0.035
+                        and x["tcp_pos"][2] < 2 * expert.half]  # beside the cube, not above it
+            assert touching, "the fingers never reached the cube"
+            for x in touching:
+                off = x["tcp_pos"][:2] - start
+                assert abs(off[0] * line[1] - off[1] * line[0]) < 0.004  # m off the line
+                assert x["tcp_pos"][2] - drop > 0.0  # fingertips above the table
+    finally:
+        env.close()

@@ -78,11 +78,15 @@ class PushCubeExpert(WaypointExpert):
             return np.array([p[0], p[1], z])
 
         def push(s):
-            # straight along the line fixed before contact, the step shortened along its own
-            # direction so the fingers stay on the line through the cube's centre
-            p = s["goal_pos"] - line(s) * (back - self.half)
-            target = np.array([p[0], p[1], self.push_height()])
-            return s["tcp_pos"] + _capped(target - s["tcp_pos"], PUSH_SPEED)
+            # along the line (it runs through the target) to just past the target's centre, and
+            # back onto it if the fingers are off it (the lowering ends within 5 mm of it); each
+            # step is shortened along its own direction
+            d = line(s)
+            ahead = float((s["tcp_pos"] - s["goal_pos"])[:2] @ d[:2])  # < 0 behind the target
+            remaining = max(-(back - self.half) - ahead, 0.0)
+            step = s["goal_pos"] + d * (ahead + min(PUSH_SPEED, remaining)) - s["tcp_pos"]
+            step[2] = self.push_height() - s["tcp_pos"][2]
+            return s["tcp_pos"] + _capped(step, PUSH_SPEED)
 
         def arrived(s) -> bool:
             to_goal = (s["goal_pos"] - s["cube_pos"])[:2]
