@@ -55,55 +55,99 @@ def asset_info(robot: str) -> dict:
 # --------------------------------------------------------------------------------------------- #
 # IK that respects the joint limits (CPU)
 # --------------------------------------------------------------------------------------------- #
-def _quat_to_rotvec(q) -> np.ndarray:
-    w, v = float(q[0]), np.asarray(q[1:], dtype=np.float64)
-    if w < 0:
-        w, v = -w, -v
-    n = float(np.linalg.norm(v))
-    if n < 1e-12:
-        return 2.0 * v
-    return v * (2.0 * math.atan2(n, w) / n)
+def _pose_error(target: sapien.Pose, cur: sapien.Pose) -> np.ndarray:
+    """[translation; rotation vector] taking ``cur`` to ``target``, expressed in ``cur``'s own frame.
+
+    The body frame is what ``compute_single_link_local_jacobian`` differentiates, so no rotation
+    of the Jacobian is needed; the norm equals the base-frame error's (rotation preserves it).
+    """
+    d = cur.inv() * target
+    w, x, y, z = d.q.tolist()
+    if w < 0.0:
+        w, x, y, z = -w, -x, -y, -z
+    s = math.sqrt(x * x + y * y + z * z)
+    k = 2.0 if s < 1e-12 else 2.0 * math.atan2(s, w) / s
+    px, py, pz = d.p.tolist()
+    return np.array([px, py, pz, k * x, k * y, k * z])
+
+
+_EYE6 = np.eye(6)
+
+
+def _limited_step(J: np.ndarray, e: np.ndarray, lam: float, qa: np.ndarray, lo: np.ndarray,
+                  hi: np.ndarray, max_step: float) -> np.ndarray:
+    """Damped least-squares step on the active joints; a joint resting on a limit that the step
+    would push further out is held (its column dropped) and the step re-solved for the others,
+    so they take over its share instead of the clipped step losing it."""
+    dq = J.T @ np.linalg.solve(J @ J.T + lam * _EYE6, e)
+    at_lo, at_hi = qa <= lo + 1e-9, qa >= hi - 1e-9
+    if at_lo.any() or at_hi.any():
+        blocked = (at_lo & (dq < 0.0)) | (at_hi & (dq > 0.0))
+        if blocked.any():
+            free = ~blocked
+            Jf = J[:, free]
+            dq = np.zeros_like(dq)
+            dq[free] = Jf.T @ np.linalg.solve(Jf @ Jf.T + lam * _EYE6, e)
+    s = float(abs(dq).max())
+    if s > max_step:
+        dq *= max_step / s
+    return dq
 
 
 def clamped_ik(pmodel, link_index: int, pose, initial_qpos, active_qmask, lower, upper,
-               eps: float = 1e-5, max_iterations: int = 40, damp: float = 1e-4, max_step: float = 0.3):
-    """Damped least squares IK projected onto the joint limits after every step.
+               eps: float = 1e-5, max_iterations: int = 40, damp: float = 1e-4, max_step: float = 0.3,
+               min_progress: float = 1e-5, max_damp: float = 1.0):
+    """Levenberg-Marquardt IK that never leaves the joint limits.
 
     SAPIEN's ``PinocchioModel.compute_inverse_kinematics`` (what ManiSkill's CPU EE controllers
     call) ignores joint limits, and ManiSkill discards the result unless it converged. On the
     6-DoF arms that means: targets whose exact solution lies past a limit (PIPER's wrist is only
     +-70 deg) come back out of range, PhysX clamps the joint, the TCP goes somewhere else and
     the next target is taken from there; targets slightly out of reach freeze the arm. Here the
-    iterate never leaves the limits, and the best limit-respecting solution is returned with
-    its error so the caller can move as close as it can. ``pose`` is the link's target in the
-    model's base frame; joint vectors are in the model's (SAPIEN) joint order.
+    iterate never leaves the limits (joints on a limit are held, the others re-solved, see
+    :func:`_limited_step`), and the best limit-respecting solution is returned with its error so
+    the caller can move as close as it can. ``pose`` is the link's target in the model's base
+    frame; joint vectors are in the model's (SAPIEN) joint order.
+
+    Steps that do not reduce the error are rejected and retried with 10x damping (LM); a target
+    that cannot be reached stops once an accepted step gains less than ``min_progress`` (m / rad)
+    or the damping passes ``max_damp``. ``max_iterations`` bounds forward-kinematics evaluations.
     Returns ``(qpos, converged, error_norm)``.
     """
     lo = np.asarray(lower, dtype=np.float64)
     hi = np.asarray(upper, dtype=np.float64)
-    mask = np.asarray(active_qmask, dtype=np.float64)
-    q = np.clip(np.asarray(initial_qpos, dtype=np.float64), lo, hi)
-    p_des = np.asarray(pose.p, dtype=np.float64)
-    best_q, best_err, converged = q.copy(), np.inf, False
-    for _ in range(max_iterations):
-        pmodel.compute_forward_kinematics(q)
-        cur = pmodel.get_link_pose(link_index)
-        e = np.concatenate([p_des - np.asarray(cur.p), _quat_to_rotvec((pose * cur.inv()).q)])
-        n = float(np.linalg.norm(e))
-        if n < best_err:
-            best_err, best_q = n, q.copy()
-        if n < eps:
-            converged = True
+    act = np.flatnonzero(np.asarray(active_qmask))
+    lo_a, hi_a = lo[act], hi[act]
+    q = np.minimum(np.maximum(np.asarray(initial_qpos, dtype=np.float64), lo), hi)
+
+    def error(qv: np.ndarray) -> tuple[np.ndarray, float]:
+        pmodel.compute_forward_kinematics(qv)
+        ev = _pose_error(pose, pmodel.get_link_pose(link_index))
+        return ev, math.sqrt(float(ev @ ev))
+
+    e, err = error(q)
+    evals, lam = 1, damp
+    while err >= eps and evals < max_iterations:
+        J = pmodel.compute_single_link_local_jacobian(q, link_index)[:, act]  # body frame, [v; w]
+        qa = q[act]
+        improved = False
+        while evals < max_iterations and lam <= max_damp:
+            q_new = q.copy()
+            q_new[act] = np.minimum(np.maximum(qa + _limited_step(J, e, lam, qa, lo_a, hi_a, max_step), lo_a), hi_a)
+            e_new, err_new = error(q_new)
+            evals += 1
+            if err_new < err:
+                improved = True
+                break
+            lam *= 10.0
+        if not improved:
             break
-        Jb = pmodel.compute_single_link_local_jacobian(q, link_index)  # body frame, [v; w]
-        R = cur.to_transformation_matrix()[:3, :3]
-        J = np.vstack([R @ Jb[:3], R @ Jb[3:]]) * mask[None, :]
-        dq = J.T @ np.linalg.solve(J @ J.T + damp * np.eye(6), e)
-        step = float(np.max(np.abs(dq)))
-        if step > max_step:
-            dq *= max_step / step
-        q = np.clip(q + dq, lo, hi)
-    return best_q, converged, best_err
+        gain = err - err_new
+        q, e, err = q_new, e_new, err_new
+        lam = max(lam * 0.1, damp)
+        if gain < min_progress:
+            break
+    return q, err < eps, err
 
 
 class LimitedKinematics:
@@ -113,32 +157,50 @@ class LimitedKinematics:
         self.__dict__.update(base.__dict__)
         self._base = base
         if not self.use_gpu_ik:
-            lim = self.articulation.get_qlimits()[0].cpu().numpy()[self.pmodel_active_joint_indices.cpu().numpy()]
-            self.lower, self.upper = lim[:, 0], lim[:, 1]
+            active = self.pmodel_active_joint_indices.cpu().numpy()
+            lim = self.articulation.get_qlimits()[0].cpu().numpy()[active]
+            self.lower, self.upper = lim[:, 0].astype(np.float64), lim[:, 1].astype(np.float64)
+            # index arrays once, not per call
+            self._active_np = active.astype(np.int64)
+            self._controlled_np = self.pmodel_controlled_joint_indices.cpu().numpy().astype(np.int64)
+            self._qmask_np = self.qmask.cpu().numpy()
         self.last_error = None
 
     def compute_ik(self, pose, q0, is_delta_pose=False, current_pose=None, solver_config=None):
         if self.use_gpu_ik:
             return self._base.compute_ik(pose, q0, is_delta_pose, current_pose, solver_config)
-        q0 = q0[:, self.pmodel_active_joint_indices]
+        q0 = q0.detach().cpu().numpy()[:, self._active_np]
         out = []
         for b in range(q0.shape[0]):
             sp = pose.sp if q0.shape[0] == 1 else Pose.create(pose.raw_pose[b:b + 1]).sp
-            q, _ok, err = clamped_ik(self.pmodel, self.end_link_idx, sp, q0[b].cpu().numpy(),
-                                     self.qmask.cpu().numpy(), self.lower, self.upper)
+            q, _ok, err = clamped_ik(self.pmodel, self.end_link_idx, sp, q0[b], self._qmask_np,
+                                     self.lower, self.upper)
             self.last_error = err
-            out.append(q[self.pmodel_controlled_joint_indices.cpu().numpy()])
-        return common.to_tensor(np.stack(out), device=self.device).float()
+            out.append(q[self._controlled_np])
+        return torch.from_numpy(np.stack(out).astype(np.float32)).to(self.device)
 
 
 # --------------------------------------------------------------------------------------------- #
 # controllers: clip un-normalised SI actions to the action space; axis-angle EE rotation
 # --------------------------------------------------------------------------------------------- #
 def _clip_to_space(ctrl, action: torch.Tensor) -> torch.Tensor:
-    space = ctrl.single_action_space
-    low = torch.as_tensor(space.low, dtype=action.dtype, device=action.device)
-    high = torch.as_tensor(space.high, dtype=action.dtype, device=action.device)
-    return torch.maximum(torch.minimum(action, high), low)
+    bounds = ctrl.__dict__.get("_s2r_bounds")
+    if bounds is None or bounds[0].dtype != action.dtype or bounds[0].device != action.device:
+        space = ctrl.single_action_space
+        bounds = (torch.as_tensor(space.low, dtype=action.dtype, device=action.device),
+                  torch.as_tensor(space.high, dtype=action.dtype, device=action.device))
+        ctrl._s2r_bounds = bounds  # the space is fixed after construction
+    return torch.maximum(torch.minimum(action, bounds[1]), bounds[0])
+
+
+def _single_cpu(ctrl) -> bool:
+    return not ctrl.scene.gpu_sim_enabled and len(ctrl.articulation._objs) == 1
+
+
+def _pose_from_sapien(sp: sapien.Pose) -> Pose:
+    """Batch-1 ManiSkill Pose; quaternion with w >= 0 as ManiSkill's Pose product returns it."""
+    q = sp.q
+    return Pose.create(torch.from_numpy(np.concatenate([sp.p, -q if q[0] < 0 else q]).astype(np.float32))[None])
 
 
 class ClippedJointPosController(PDJointPosController):
@@ -152,7 +214,19 @@ class ClippedJointPosControllerConfig(PDJointPosControllerConfig):
     controller_cls = ClippedJointPosController
 
 
-class ClippedEEPosController(PDEEPosController):
+class _FastEEPoseMixin:
+    """Single CPU env: the EE pose in the base frame from SAPIEN's C++ pose arithmetic. ManiSkill's
+    batched torch ``Pose`` product and inverse are ~25 tiny torch ops each and cost more per
+    control step than the IK itself; the result is the same pose (float32)."""
+
+    @property
+    def ee_pose_at_base(self):
+        if not _single_cpu(self):
+            return super().ee_pose_at_base
+        return _pose_from_sapien(self.root_link._objs[0].entity_pose.inv() * self.ee_link._objs[0].entity_pose)
+
+
+class ClippedEEPosController(_FastEEPoseMixin, PDEEPosController):
     def _initialize_joints(self):
         super()._initialize_joints()
         self.kinematics = LimitedKinematics(self.kinematics)
@@ -161,13 +235,19 @@ class ClippedEEPosController(PDEEPosController):
         action = super()._preprocess_action(action)
         return action if self._normalize_action else _clip_to_space(self, action)
 
+    def compute_target_pose(self, prev_ee_pose_at_base: Pose, action):
+        # Pose(p=delta) * prev with an identity delta rotation is exactly (prev.p + delta, prev.q)
+        if self.config.use_delta and self.config.frame == "root_translation":
+            return Pose.create_from_pq(prev_ee_pose_at_base.p + action[:, :3], prev_ee_pose_at_base.q)
+        return super().compute_target_pose(prev_ee_pose_at_base, action)
+
 
 @dataclass
 class ClippedEEPosControllerConfig(PDEEPosControllerConfig):
     controller_cls = ClippedEEPosController
 
 
-class AxisAngleEEPoseController(PDEEPoseController):
+class AxisAngleEEPoseController(_FastEEPoseMixin, PDEEPoseController):
     """EE delta pose: (dx, dy, dz) m in the base frame + axis-angle (rad) about the TCP, base-aligned."""
 
     def _initialize_joints(self):
@@ -187,10 +267,23 @@ class AxisAngleEEPoseController(PDEEPoseController):
 
     def compute_target_pose(self, prev_ee_pose_at_base: Pose, action):
         assert self.config.use_delta and self.config.frame == "root_translation:root_aligned_body_rotation"
+        if _single_cpu(self):
+            prev = prev_ee_pose_at_base.sp
+            rv = action[0, 3:6].double().numpy()
+            delta = sapien.Pose(q=_rotvec_to_quat(rv))
+            return _pose_from_sapien(sapien.Pose(prev.p + action[0, :3].numpy(), (delta * prev).q))
         delta_q = axis_angle_to_quaternion(action[:, 3:6])
         q = quaternion_multiply(delta_q, prev_ee_pose_at_base.q)
         p = prev_ee_pose_at_base.p + action[:, 0:3]
         return Pose.create_from_pq(p, q)
+
+
+def _rotvec_to_quat(rv: np.ndarray) -> np.ndarray:
+    """Axis-angle vector (rad) -> unit quaternion (w, x, y, z)."""
+    angle = float(np.linalg.norm(rv))
+    if angle < 1e-12:
+        return np.array([1.0, 0.0, 0.0, 0.0])
+    return np.r_[math.cos(angle / 2), rv * (math.sin(angle / 2) / angle)]
 
 
 @dataclass
@@ -287,6 +380,11 @@ class S2RAgent(BaseAgent):
 
     def is_grasping(self, object: Actor, min_force: float = 0.5, max_angle: float = 85):
         """Both fingers touch ``object`` with >= ``min_force`` N, each pushing against its opening direction."""
+        if not self.scene.gpu_sim_enabled and self.scene.num_envs == 1:
+            return self._is_grasping_cpu(object, min_force, max_angle)
+        return self._is_grasping_batched(object, min_force, max_angle)
+
+    def _is_grasping_batched(self, object: Actor, min_force: float, max_angle: float) -> torch.Tensor:
         flags = []
         for link, axis in zip((self.finger1_link, self.finger2_link), self.finger_open_axes):
             forces = self.scene.get_pairwise_contact_forces(link, object)
@@ -295,6 +393,31 @@ class S2RAgent(BaseAgent):
             angle = common.compute_angle_between(direction, forces)
             flags.append((torch.linalg.norm(forces, axis=1) >= min_force) & (torch.rad2deg(angle) <= max_angle))
         return flags[0] & flags[1]
+
+    def _is_grasping_cpu(self, object: Actor, min_force: float, max_angle: float) -> torch.Tensor:
+        """Same test for one CPU scene with one contact query for both fingers and numpy maths
+        (ManiSkill's path fetches every contact once per finger and runs ~40 torch ops)."""
+        obj = object._bodies[0].entity
+        links = (self.finger1_link, self.finger2_link)
+        fingers = [l._bodies[0].entity for l in links]
+        impulses = [np.zeros(3), np.zeros(3)]
+        for contact in self.scene.px.get_contacts():
+            e0, e1 = contact.bodies[0].entity, contact.bodies[1].entity
+            for i, f in enumerate(fingers):
+                # impulse on the first body, as sapien_utils.get_pairwise_contact_impulse counts it
+                sign = 1.0 if (e0 == f and e1 == obj) else -1.0 if (e0 == obj and e1 == f) else 0.0
+                if sign:
+                    impulses[i] += sign * np.sum([p.impulse for p in contact.points], axis=0)
+        ok = True
+        for link, axis, imp in zip(links, self.finger_open_axes, impulses):
+            force = imp / self.scene.px.timestep
+            norm = float(np.linalg.norm(force))
+            direction = link._objs[0].entity_pose.to_transformation_matrix()[:3, :3] @ np.asarray(axis, float)
+            dn = float(np.linalg.norm(direction))
+            cos = float(direction @ force) / ((dn if dn >= 1e-6 else 1.0) * (norm if norm >= 1e-6 else 1.0))
+            angle = math.degrees(math.acos(min(1.0, max(-1.0, cos))))
+            ok = ok and norm >= min_force and angle <= max_angle
+        return torch.tensor([ok], device=self.device)
 
     def is_static(self, threshold: float = 0.2):
         qvel = self.robot.get_qvel()[..., : len(self.arm_joint_names)]
