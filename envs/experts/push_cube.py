@@ -20,6 +20,8 @@ from s2r.envs.experts.base import CLOSED, Phase, WaypointExpert
 FINGER_CLEARANCE = 0.012  # m between the TCP and the cube face while pushing
 TIP_CLEARANCE = 0.004     # m between the closed fingertips and the table while pushing
 PUSH_SPEED = 0.01         # m per step along the push
+LOST_OFFSET = 0.6         # cube centre this many half sizes off the push line: re-approach
+ATTEMPTS = 3              # approaches per episode
 _TIP_DROP: dict[str, float] = {}  # robot -> TCP height above its lowest fingertip point
 
 
@@ -59,6 +61,9 @@ class PushCubeExpert(WaypointExpert):
         self.tip_drop = _TIP_DROP[self.spec.name]
         super().reset(env, obs, info)
 
+    def clear_height(self) -> float:
+        return 2 * self.half + self.tip_drop + 0.01  # fingertips 1 cm over the cube's top
+
     def push_height(self) -> float:
         # fingertips just above the table: the closed fingers then cover the cube's face from its
         # bottom edge up, so the push passes below the cube's centre of mass and cannot tip it
@@ -68,14 +73,18 @@ class PushCubeExpert(WaypointExpert):
         back = self.half + FINGER_CLEARANCE
 
         def line(s) -> np.ndarray:
-            # the push direction at the start, fixed before the cube is touched (arrival test)
-            if self._line is None or self._i < 2:
+            # the push direction, re-fixed from the cube's pose while the fingers are not pushing
+            if self._line is None or self._phases[self._i].name != "push":
                 self._line = _unit_xy(s["goal_pos"] - s["cube_pos"])
             return self._line
 
         def behind(s, z):
             p = s["cube_pos"] - line(s) * (back + 0.01)
             return np.array([p[0], p[1], z])
+
+        def lift(s):
+            # straight up before a new approach, so the move back cannot sweep through the cube
+            return np.array([*s["tcp_pos"][:2], max(s["tcp_pos"][2], self.clear_height())])
 
         def push(s):
             # along the line (it runs through the target) to just past the target's centre, and
@@ -93,11 +102,25 @@ class PushCubeExpert(WaypointExpert):
             # inside 2/3 of the success radius (3 half sizes), or level with the target already
             return np.linalg.norm(to_goal) < 2 * self.half or float(to_goal @ line(s)[:2]) < 0
 
-        stay = lambda s: s["tcp_pos"]  # noqa: E731
+        def lost(s) -> bool:
+            # the cube slid sideways off the push line (it turns and slips off narrow fingers from
+            # here) or out from in front of the fingers: back off and approach it afresh
+            rel = (s["cube_pos"] - s["tcp_pos"])[:2]
+            d = line(s)[:2]
+            return abs(rel[0] * d[1] - rel[1] * d[0]) > LOST_OFFSET * self.half or float(rel @ d) < 0
+
+        def attempt(k: int) -> list[Phase]:
+            # the first approach comes down from the ready pose; a new one from just over the cube
+            above = self.half * 2 + self.hover() if k == 0 else self.clear_height()
+            return [
+                Phase("lift", lift, CLOSED, tol=0.005, max_steps=10, until=arrived),
+                Phase("above", lambda s: behind(s, above), CLOSED, tol=0.01, max_steps=40, until=arrived),
+                Phase("lower", lambda s: behind(s, self.push_height()), CLOSED, tol=0.005, max_steps=25,
+                      until=arrived),
+                Phase("push", push, CLOSED, tol=0.0, max_steps=60,
+                      until=lambda s: arrived(s) or lost(s), stall_ends=False),
+            ]
+
         self._line = None
-        return [
-            Phase("above", lambda s: behind(s, self.half * 2 + self.hover()), CLOSED, tol=0.01, max_steps=40),
-            Phase("lower", lambda s: behind(s, self.push_height()), CLOSED, tol=0.005, max_steps=25),
-            Phase("push", push, CLOSED, tol=0.0, max_steps=60, until=arrived, stall_ends=False),
-            Phase("hold", stay, CLOSED, tol=0.0, max_steps=10**6),
-        ]
+        hold = Phase("hold", lambda s: s["tcp_pos"], CLOSED, tol=0.0, max_steps=10**6)
+        return [p for k in range(ATTEMPTS) for p in attempt(k)] + [hold]
