@@ -117,7 +117,7 @@ class DemoDataset:
         return cls.create(root, meta)
 
     def require_compatible(self, meta: dict[str, Any]) -> None:
-        for k in META_KEYS_REQUIRED + ("image_size",):
+        for k in META_KEYS_REQUIRED + ("image_size", "rig"):
             if k in meta and k in self.meta and _norm(meta[k]) != _norm(self.meta[k]):
                 raise S2RError(
                     f"Dataset {str(self.root)!r} was recorded with {k}={self.meta[k]!r}, but {meta[k]!r} "

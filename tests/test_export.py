@@ -172,3 +172,19 @@ def test_depth_policy_exports_with_a_depth_input(tmp_path):
     assert abs(ExportedPolicy(tmp_path / "policy.pt")(*far) - a).max() > 0   # depth is used
     with pytest.raises(S2RError, match="exported with depth input"):
         ExportedPolicy(tmp_path / "policy.pt")(*ex[:5])
+
+
+def test_object_point_policy_exports_with_parity(tmp_path):
+    """The default trained policy (stereo + triangulated object points) exports to every format."""
+    torch.manual_seed(0)
+    pol = build_policy("chunk_vla", {"cameras": ["left", "right"], "image_size": [128, 128], "proprio_dim": 22,
+                                     "action_dim": 4, "chunk": 8, "encoder_channels": [8, 16, 32], "d_model": 64,
+                                     "head_layers": 1, "privileged_dim": 20, "object_points": [0, 7],
+                                     "proprio_tcp": 18, "base_xyz": [-0.615, 0.0, 0.0]}).eval()
+    assert pol.n_pts == 2
+    sp = DeploySpec(cameras=["left", "right"], camera_hw=[128, 128], policy_hw=[128, 128], proprio_dim=22,
+                    action_dim=4, chunk=8, n_execute=4, action_low=[-0.05, -0.05, -0.05, -1.0],
+                    action_high=[0.05, 0.05, 0.05, 1.0], instructions=INSTR, action_units=["m", "m", "m", "1"])
+    side = export_policy(pol, sp, torch.randn(len(INSTR), 384), tmp_path, {"robot": "panda"}, log=lambda s: None)
+    for fmt in ("torchscript", "pt2", "onnx"):
+        assert side["artifacts"][fmt]["max_abs_diff"] <= TOLERANCE[fmt], (fmt, side["artifacts"][fmt])

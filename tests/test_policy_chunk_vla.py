@@ -16,12 +16,23 @@ def make_batch(b: int, n_cam: int = 2, size: int = 64, chunk: int = 8, seed: int
     return {
         "rgb": torch.randint(0, 256, (b, n_cam, size, size, 3), generator=g, dtype=torch.uint8),
         "intrinsic": k.expand(b, n_cam, 3, 3).clone(),
-        "extrinsic": torch.eye(4).expand(b, n_cam, 4, 4).clone(),
+        "extrinsic": _cams(b, n_cam),
         "proprio": torch.randn(b, P, generator=g),
         "lang": torch.nn.functional.normalize(torch.randn(b, 384, generator=g), dim=-1),
         "privileged": torch.randn(b, K, generator=g),
         "action": torch.randn(b, chunk, A, generator=g),
     }
+
+
+def _cams(b: int, n_cam: int) -> torch.Tensor:
+    """Cameras 0.5 m in front of the origin, 6 cm apart along x (a stereo-like rig)."""
+    e = torch.eye(4).expand(b, n_cam, 4, 4).clone()
+    e[..., 2, 3] = 0.5
+    e[..., 0, 3] = -0.06 * torch.arange(n_cam, dtype=torch.float32)
+    return e
+
+
+POINTS = dict(object_points=[0, 3], proprio_tcp=P - 4, base_xyz=[-0.6, 0.0, 0.0])
 
 
 def small_policy(**kw):
@@ -81,12 +92,27 @@ def test_overfits_tiny_fixed_batch():
     assert last < 0.25 * first, (first, last)
 
 
-def test_predict_chunk_scripts(tmp_path):
-    pol = small_policy().eval()
+@pytest.mark.parametrize("points", [False, True], ids=["no-points", "object-points"])
+def test_predict_chunk_scripts(tmp_path, points):
+    pol = small_policy(**(POINTS if points else {})).eval()
+    assert pol.n_pts == (2 if points else 0)
     b = make_batch(1)
     wrapped = torch.jit.script(_Deploy(pol))
     args = (b["rgb"], b["intrinsic"], b["extrinsic"], b["proprio"], b["lang"])
     assert torch.allclose(wrapped(*args), pol.predict_chunk(b), atol=1e-5)
+    assert torch.isfinite(wrapped(*args)).all()
+
+
+def test_object_points_losses_reported_and_trained():
+    pol = small_policy(**POINTS)
+    out = pol.loss(make_batch(4))
+    assert {"points2d", "points3d", "points_err_cm", "action", "loss"} <= set(out)
+    out["loss"].backward()
+    assert pol.points.heat.out.weight.grad.abs().sum() > 0
+    # detach_points: the action loss alone does not reach the point module
+    pol.zero_grad()
+    pol.head.loss(pol.encode(make_batch(4)), torch.zeros(4, 8, A)).backward()
+    assert pol.points.heat.out.weight.grad is None or pol.points.heat.out.weight.grad.abs().sum() == 0
 
 
 class _Deploy(torch.nn.Module):

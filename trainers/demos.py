@@ -38,9 +38,20 @@ class DemoConfig:
     env_kwargs: dict[str, Any] = field(default_factory=dict)
 
 
+def rig_fingerprint(cameras: str) -> str:
+    """Short hash of the rig's camera placement: demos recorded before a rig changed must not be
+    appended to or silently reused for a policy that will see the new views."""
+    import hashlib
+
+    from s2r.envs.cameras import RIGS
+
+    return hashlib.sha1(repr(RIGS.get(cameras)).encode()).hexdigest()[:12]
+
+
 def dataset_meta(cfg: DemoConfig, action_dim: int) -> dict[str, Any]:
     return dict(task=cfg.task, robot=cfg.robot, cameras=cfg.cameras, rand=cfg.rand,
-                control_mode=cfg.control_mode, image_size=list(cfg.image_size), action_dim=action_dim)
+                control_mode=cfg.control_mode, image_size=list(cfg.image_size), action_dim=action_dim,
+                rig=rig_fingerprint(cfg.cameras))
 
 
 # ---------------------------------------------------------------------------- one episode

@@ -117,19 +117,21 @@ def demo_dir(cfg: TrainConfig, task: str, runs_root: Path) -> Path:
 
 def stage_demos(cfg: TrainConfig, run_dir: Path, progress: bool) -> list[str]:
     from s2r.dataset import DemoDataset
-    from s2r.trainers.demos import DemoConfig, record_demos
+    from s2r.trainers.demos import DemoConfig, dataset_meta, record_demos
 
     paths = []
     for task in cfg.env.tasks:
         d = demo_dir(cfg, task, run_dir.parent)
+        dcfg = DemoConfig(task=task, robot=cfg.env.robot, cameras=cfg.env.cameras, rand=cfg.env.rand,
+                          n=cfg.demos.episodes, seed=cfg.demos.seed, workers=cfg.demos.workers,
+                          noise=cfg.demos.noise,
+                          image_size=tuple(cfg.env.image_size), control_mode=cfg.env.control_mode)
         existing = DemoDataset.open(d) if (d / "meta.json").exists() else None
+        if existing is not None:  # same task/rig/camera placement, or a clear error
+            existing.require_compatible(dataset_meta(dcfg, existing.meta["action_dim"]))
         if existing is not None and len(existing) >= cfg.demos.episodes:
             print(f"[demos] reusing {len(existing)} episodes in {d}")
         else:
-            dcfg = DemoConfig(task=task, robot=cfg.env.robot, cameras=cfg.env.cameras, rand=cfg.env.rand,
-                              n=cfg.demos.episodes, seed=cfg.demos.seed, workers=cfg.demos.workers,
-                              noise=cfg.demos.noise,
-                              image_size=tuple(cfg.env.image_size), control_mode=cfg.env.control_mode)
             record_demos(dcfg, d, progress=progress)
         paths.append(str(d))
     write_json_atomic(run_dir / "demos.json", {"datasets": paths, "episodes": cfg.demos.episodes})
@@ -156,10 +158,35 @@ def build_policy_for(cfg: TrainConfig, datasets: list) -> torch.nn.Module:
     rig_order = _rig_order(cfg.env.cameras, cams)
     priv_dims = {int(ds.episode(0)["obs", "privileged"].shape[-1]) for ds in datasets}
     params = {k: v for k, v in cfg.policy.items() if k != "name"}
+    proprio_dim = int(ep["obs", "proprio"].shape[-1])
     params.update(cameras=rig_order, image_size=list(cfg.env.image_size),
-                  proprio_dim=int(ep["obs", "proprio"].shape[-1]), action_dim=int(ep["action"].shape[-1]),
+                  proprio_dim=proprio_dim, action_dim=int(ep["action"].shape[-1]),
                   privileged_dim=priv_dims.pop() if len(priv_dims) == 1 else 0)
+    params.update(_geometry(cfg, proprio_dim) if params["privileged_dim"] else {"object_points": []})
     return build_policy(cfg.policy.get("name", "chunk_vla"), params)
+
+
+def object_point_offsets(layout) -> list[int]:
+    """Offsets of the objects' xyz in a task's PRIVILEGED_LAYOUT: entries ``*_pos`` except the TCP's."""
+    out, off = [], 0
+    for name, dim in layout:
+        if name.endswith("_pos") and not name.startswith("tcp") and dim == 3:
+            out.append(off)
+        off += dim
+    return out
+
+
+def _geometry(cfg: TrainConfig, proprio_dim: int) -> dict:
+    """Task/robot facts the object-point module needs: where each object's position sits in the
+    privileged state (the same for every task, else the module is off), the robot base, and the
+    TCP's place in proprio (qpos, qvel, tcp xyz, opening: envs/base.py ``proprio``)."""
+    from s2r.envs import TASKS
+    from s2r.robots import get_robot
+
+    offsets = {tuple(object_point_offsets(TASKS.get(t).PRIVILEGED_LAYOUT)) for t in cfg.env.tasks}
+    spec = get_robot(cfg.env.robot)
+    return {"object_points": list(offsets.pop()) if len(offsets) == 1 else [],
+            "base_xyz": [float(v) for v in spec.base_xyz], "proprio_tcp": proprio_dim - 4}
 
 
 def _rig_order(rig: str, cams: list[str]) -> list[str]:

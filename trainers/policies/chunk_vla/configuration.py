@@ -20,6 +20,20 @@ class ChunkVLAConfig:
     stem_stride: int = 4             # 96 -> 24
     encoder_channels: list[int] = field(default_factory=lambda: [32, 64, 128])  # stem, then stages
     token_grid: int = 6              # tokens per camera = token_grid**2 (adaptive avg pool)
+    # Spatial-softmax keypoints (0 = off) on the first stage's features: K expected image
+    # coordinates per camera. The encoder is shared, so keypoint k tracks the same feature in
+    # every view; one token per keypoint holds its (x, y) in all cameras (stereo: disparity).
+    keypoints: int = 32
+
+    # Object points (points.py): per-object heatmaps in every camera, triangulated to 3-D with
+    # the observed camera parameters; the head gets each object's position relative to the TCP.
+    use_points: bool = True
+    object_points: list[int] = field(default_factory=list)  # privileged offsets of each object's xyz (from the task)
+    base_xyz: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])  # robot base in world (from the robot)
+    proprio_tcp: int = -1            # start of the base-frame TCP position in proprio (from the env); -1: none
+    points_width: int = 32
+    detach_points: bool = True       # the head learns on the estimates; only the point losses train the module
+    image_tokens: bool = True        # the pooled image-token grid in the context (ablation switch)
 
     # Fusion + head.
     d_model: int = 128
@@ -31,4 +45,5 @@ class ChunkVLAConfig:
     dropout: float = 0.0
 
     # Auxiliary losses: weight of each named term (a term runs only when its inputs exist).
-    aux_weights: dict[str, float] = field(default_factory=lambda: {"privileged": 0.1})
+    aux_weights: dict[str, float] = field(default_factory=lambda: {"privileged": 0.5, "points2d": 1.0,
+                                                                       "points3d": 0.2})

@@ -20,6 +20,7 @@ import torch.nn.functional as F
 from torch import Tensor
 
 from s2r.trainers.policies.chunk_vla.configuration import ChunkVLAConfig
+from s2r.trainers.policies.chunk_vla.points import ObjectPoints, points_loss
 
 CAM_PARAM_DIM = 16  # fx/W, fy/H, cx/W, cy/H, R (9), t (3)
 
@@ -62,13 +63,31 @@ class ConvEncoder(nn.Module):
         self.proj = nn.Linear(chans[-1], cfg.d_model)
         self.splits = [c for c in chans[1:] for _ in range(2)]
 
-    def forward(self, x: Tensor, cond: Tensor) -> Tensor:
+        self.keypoints = int(cfg.keypoints)
+        self.kp_conv = nn.Conv2d(chans[1], max(self.keypoints, 1), 1)
+        self.kp_log_temp = nn.Parameter(torch.zeros(()))
+
+    def forward(self, x: Tensor, cond: Tensor) -> tuple[Tensor, Tensor]:
+        """→ (tokens [M, G*G, d], keypoints [M, K, 2] in [-1, 1] image coordinates (x, y))."""
         film = torch.split(self.film(cond), self.splits, dim=-1)
         x = self.stem(x)
+        kp = x.new_zeros(x.shape[0], 0, 2)
         for i, stage in enumerate(self.stages):
             x = stage(x, film[2 * i], film[2 * i + 1])
+            if i == 0 and self.keypoints > 0:
+                kp = spatial_softmax(self.kp_conv(x), self.kp_log_temp)
         x = F.adaptive_avg_pool2d(x, self.grid)
-        return self.proj(x.flatten(2).transpose(1, 2))
+        return self.proj(x.flatten(2).transpose(1, 2)), kp
+
+
+def spatial_softmax(maps: Tensor, log_temp: Tensor) -> Tensor:
+    """[M, K, H, W] → expected (x, y) of each softmax-normalised map, [M, K, 2] in [-1, 1]:
+    sub-cell object coordinates that a pooled token grid does not give (Levine et al. 2016)."""
+    m, k, h, w = maps.shape
+    prob = torch.softmax(maps.flatten(2) / log_temp.exp(), dim=-1).view(m, k, h, w)
+    xs = torch.linspace(-1.0, 1.0, w, device=maps.device, dtype=maps.dtype)
+    ys = torch.linspace(-1.0, 1.0, h, device=maps.device, dtype=maps.dtype)
+    return torch.stack([(prob.sum(2) * xs).sum(-1), (prob.sum(3) * ys).sum(-1)], dim=-1)
 
 
 def camera_params(intrinsic: Tensor, extrinsic: Tensor, image_hw: tuple[int, int]) -> Tensor:
@@ -142,6 +161,9 @@ class ChunkVLA(nn.Module):
             raise unknown_name("chunk head", cfg.head, HEADS)
         if cfg.proprio_dim <= 0 or cfg.action_dim <= 0:
             raise S2RError("chunk_vla needs proprio_dim and action_dim > 0 (they come from the dataset).")
+        if cfg.keypoints > 0 and len(cfg.encoder_channels) < 2:
+            raise S2RError("chunk_vla: keypoints need at least one conv stage (encoder_channels with "
+                           "2+ entries); set policy.keypoints=0 otherwise.")
         n_cam, d = len(cfg.cameras), cfg.d_model
         self.use_depth = bool(cfg.use_depth)       # plain attributes: scriptable forward
         self.encoder_input = int(cfg.encoder_input)
@@ -151,7 +173,21 @@ class ChunkVLA(nn.Module):
         self.cam_mlp = nn.Sequential(nn.Linear(CAM_PARAM_DIM, d), nn.GELU(), nn.Linear(d, d))
         self.lang_proj = nn.Sequential(nn.Linear(cfg.lang_dim, d), nn.GELU(), nn.Linear(d, d))
         self.proprio_proj = nn.Sequential(nn.Linear(cfg.proprio_dim, d), nn.GELU(), nn.Linear(d, d))
-        self.type_emb = nn.Parameter(torch.randn(4, d) * 0.02)  # image, camera, proprio, lang
+        self.type_emb = nn.Parameter(torch.randn(6, d) * 0.02)  # image, camera, proprio, lang, keypoint, point
+        self.n_kp = int(cfg.keypoints)
+        self.kp_mlp = nn.Sequential(nn.Linear(2 * n_cam, d), nn.GELU(), nn.Linear(d, d))
+        self.kp_emb = nn.Parameter(torch.randn(max(self.n_kp, 1), d) * 0.02)
+        # object points (points.py): off without targets (object_points) or when switched off
+        self.n_pts = len(cfg.object_points) if cfg.use_points else 0
+        self.points = ObjectPoints(max(self.n_pts, 1), 4 if cfg.use_depth else 3, cfg.points_width, n_cam)
+        self.pt_mlp = nn.Sequential(nn.Linear(6, d), nn.GELU(), nn.Linear(d, d))
+        self.pt_emb = nn.Parameter(torch.randn(max(self.n_pts, 1), d) * 0.02)
+        self.image_tokens = bool(cfg.image_tokens)
+        self.detach_points = bool(cfg.detach_points)
+        self.proprio_tcp = int(cfg.proprio_tcp)
+        self.register_buffer("base_xyz", torch.tensor([float(v) for v in cfg.base_xyz]))
+        self.register_buffer("point_index", torch.tensor(
+            [o + j for o in cfg.object_points for j in range(3)] if self.n_pts else [0, 1, 2], dtype=torch.long))
         self.head = HEADS[cfg.head](cfg)
         self.aux = nn.ModuleDict({n: AUX[n](cfg) for n, w in cfg.aux_weights.items()
                                   if w > 0 and n in AUX and (n != "privileged" or cfg.privileged_dim > 0)})
@@ -183,35 +219,74 @@ class ChunkVLA(nn.Module):
 
     # ------------------------------------------------------------------ encoding
     def _images(self, rgb: Tensor, depth: Tensor | None) -> Tensor:
-        """uint8 [B,N,H,W,3] (+ depth) → float [B*N, C, S, S]."""
+        """uint8 [B,N,H,W,3] (+ depth) → float [B*N, C, H, W] at the camera resolution."""
         b, n, h, w, _ = rgb.shape
         x = rgb.reshape(b * n, h, w, 3).permute(0, 3, 1, 2).float() / 255.0
         x = (x - 0.5) / 0.25
         if self.use_depth and depth is not None:
             dep = depth.reshape(b * n, h, w, 1).permute(0, 3, 1, 2).float()
             x = torch.cat([x, dep.clamp(0.0, 2.0) - 1.0], dim=1)
+        return x
+
+    def _resized(self, x: Tensor) -> Tensor:
         s = self.encoder_input
-        if h != s or w != s:
+        if x.shape[-2] != s or x.shape[-1] != s:
             x = F.interpolate(x, size=(s, s), mode="bilinear", align_corners=False)
         return x
 
+    def object_points(self, batch: dict[str, Tensor]) -> tuple[Tensor, Tensor]:
+        """World positions [B, K, 3] of the task's objects and their pixels [B, N, K, 2]."""
+        rgb = batch["rgb"]
+        img = self._images(rgb, batch.get("depth"))
+        pts, uv, _conf = self.points(img, (rgb.shape[2], rgb.shape[3]), batch["intrinsic"].float(),
+                                     batch["extrinsic"].float(), batch.get("depth"))
+        return pts, uv
+
+    def _point_tokens(self, pts: Tensor, proprio: Tensor) -> Tensor:
+        """[B,K,3] world points → one token each: (base-frame position, offset from the TCP)."""
+        base = (pts - self.base_xyz).clamp(-2.0, 2.0)  # a degenerate triangulation must not blow up the head
+        if self.proprio_tcp >= 0:
+            rel = base - proprio[:, self.proprio_tcp:self.proprio_tcp + 3].unsqueeze(1)
+        else:
+            rel = torch.zeros_like(base)
+        feat = torch.cat([base / 0.3, rel / 0.1], dim=-1)
+        return self.pt_mlp(feat) + self.pt_emb.unsqueeze(0) + self.type_emb[5]
+
     def encode(self, batch: dict[str, Tensor]) -> Tensor:
         """Context tokens [B, T, d] for the head (and auxiliary terms)."""
+        return self._encode(batch)[0]
+
+    def _encode(self, batch: dict[str, Tensor]) -> tuple[Tensor, Tensor, Tensor]:
+        """(context [B,T,d], object points [B,K,3], their pixels [B,N,K,2]; empty K without points)."""
         rgb = batch["rgb"]
         b, n = rgb.shape[0], rgb.shape[1]
         lang = self.lang_proj(batch["lang"].float())
-        prop = self.proprio_proj((batch["proprio"].float() - self.proprio_mean) / self.proprio_std)
+        proprio = batch["proprio"].float()
+        prop = self.proprio_proj((proprio - self.proprio_mean) / self.proprio_std)
         cond = lang + prop
-        img = self._images(rgb, batch.get("depth"))
-        tok = self.encoder(img, cond.repeat_interleave(n, dim=0))            # [B*N, G², d]
+        full = self._images(rgb, batch.get("depth"))
+        pts = full.new_zeros(b, 0, 3)
+        uv = full.new_zeros(b, n, 0, 2)
+        if self.n_pts > 0:
+            pts, uv, _conf = self.points(full, (rgb.shape[2], rgb.shape[3]), batch["intrinsic"].float(),
+                                         batch["extrinsic"].float(), batch.get("depth"))
+        img = self._resized(full)
+        tok, kp = self.encoder(img, cond.repeat_interleave(n, dim=0))        # [B*N, G², d], [B*N, K, 2]
         tok = tok.reshape(b, n, -1, tok.shape[-1])
         cam = self.cam_mlp(camera_params(batch["intrinsic"].float(), batch["extrinsic"].float(),
                                          (rgb.shape[2], rgb.shape[3])))      # [B, N, d]
         cam = cam + self.cam_id.unsqueeze(0)
         tok = tok + self.pos[None, None] + cam.unsqueeze(2) + self.type_emb[0]
-        ctx = [tok.flatten(1, 2), cam + self.type_emb[1],
-               (prop + self.type_emb[2]).unsqueeze(1), (lang + self.type_emb[3]).unsqueeze(1)]
-        return torch.cat(ctx, dim=1)
+        ctx = [cam + self.type_emb[1], (prop + self.type_emb[2]).unsqueeze(1),
+               (lang + self.type_emb[3]).unsqueeze(1)]
+        if self.image_tokens:
+            ctx.append(tok.flatten(1, 2))
+        if self.n_kp > 0:  # one token per keypoint: its (x, y) in every camera
+            kp = kp.reshape(b, n, self.n_kp, 2).permute(0, 2, 1, 3).reshape(b, self.n_kp, 2 * n)
+            ctx.append(self.kp_mlp(kp) + self.kp_emb.unsqueeze(0) + self.type_emb[4])
+        if self.n_pts > 0:
+            ctx.append(self._point_tokens(pts.detach() if self.detach_points else pts, proprio))
+        return torch.cat(ctx, dim=1), pts, uv
 
     # ------------------------------------------------------------------ public API
     def predict_chunk(self, batch: dict[str, Tensor]) -> Tensor:
@@ -224,9 +299,18 @@ class ChunkVLA(nn.Module):
 
     def loss(self, batch: dict[str, Tensor]) -> dict[str, Tensor]:
         """``batch["action"]``: env-unit chunk targets [B, chunk, A]. Returns "loss" + named terms."""
-        ctx = self.encode(batch)
+        ctx, pts, uv = self._encode(batch)
         out = {"action": self.head.loss(ctx, self.normalize_action(batch["action"].float()))}
         total = out["action"]
+        if self.n_pts > 0 and "privileged" in batch:
+            target = batch["privileged"].float()[:, self.point_index].view(-1, self.n_pts, 3)
+            rgb = batch["rgb"]
+            out["points2d"], out["points3d"] = points_loss(uv, pts, target, batch["intrinsic"].float(),
+                                                           batch["extrinsic"].float(), (rgb.shape[2], rgb.shape[3]))
+            with torch.no_grad():
+                out["points_err_cm"] = (pts - target).norm(dim=-1).mean() * 100.0
+            for name in ("points2d", "points3d"):
+                total = total + float(self.config.aux_weights.get(name, 0.0)) * out[name]
         for name, mod in self.aux.items():
             if name == "privileged" and "privileged" in batch:
                 target = (batch["privileged"].float() - self.privileged_mean) / self.privileged_std
