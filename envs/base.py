@@ -363,9 +363,10 @@ class S2RTabletopEnv(BaseEnv):
     def proprio(self) -> torch.Tensor:
         qpos = self.agent.robot.get_qpos()
         qvel = self.agent.robot.get_qvel()
-        # single CPU env: sapien.Pose arithmetic is C++, ManiSkill's batched Pose is many torch ops
-        tcp_base = torch.tensor((self.agent.robot.pose.sp.inv() * self.agent.tcp_pose.sp).p,
-                                dtype=torch.float32)[None]
+        # single CPU env: sapien.Pose arithmetic is C++, ManiSkill's batched Pose is many torch ops;
+        # the entity poses are what robot.pose / tcp.pose wrap
+        base_pose = self.agent.robot.root._objs[0].entity_pose
+        tcp_base = torch.from_numpy((base_pose.inv() * self.agent.tcp._objs[0].entity_pose).p)[None].float()
         n_grip = qpos.shape[1] - self.robot_spec.arm_dof
         opening = qpos[:, -n_grip:].abs().sum(dim=1, keepdim=True) if n_grip else torch.zeros((1, 1))
         p = torch.cat([qpos, qvel, tcp_base, opening], dim=1).float()

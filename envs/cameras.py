@@ -128,23 +128,37 @@ class StructuredLightNoise:
         """``depth`` [H, W] metres (0 = no return) -> noisy depth [H, W] float32."""
         import cv2
 
-        z = depth.astype(np.float32)
+        # float32 throughout and in place (same values and the same two draws from ``rng`` as
+        # the plain expression form; ~20 % cheaper per frame)
+        z = np.asarray(depth, dtype=np.float32)
         valid = (z > self.min_depth) & (z < self.max_depth)
         scale = z.shape[1] / 128.0
         fb = fx * self.baseline
-        disp = np.where(valid, np.float32(fb) / np.maximum(z, np.float32(1e-6)), np.float32(0.0))
-        disp = disp + rng.standard_normal(z.shape, dtype=np.float32) * np.float32(self.disparity_sigma * scale)
-        disp = np.round(disp / self.subpixel) * self.subpixel
-        out = np.where(valid & (disp > 0), fb / np.maximum(disp, 1e-6), 0.0).astype(np.float32)
+        disp = np.maximum(z, np.float32(1e-6))
+        np.divide(np.float32(fb), disp, out=disp)
+        disp *= valid  # 0 where invalid
+        noise = rng.standard_normal(z.shape, dtype=np.float32)
+        noise *= np.float32(self.disparity_sigma * scale)
+        disp += noise
+        disp /= self.subpixel  # quantise to the matcher's sub-pixel step
+        np.round(disp, out=disp)
+        disp *= self.subpixel
+        keep = disp > 0
+        keep &= valid
+        np.maximum(disp, 1e-6, out=disp)
+        out = np.divide(fb, disp, out=disp)
+        out *= keep
         # edges: max neighbour jump (3x3 dilate minus erode) above threshold
-        jump = cv2.dilate(z, np.ones((3, 3), np.uint8)) - cv2.erode(z, np.ones((3, 3), np.uint8))
-        edges = jump > self.edge_threshold
+        k3 = np.ones((3, 3), np.uint8)
+        jump = cv2.dilate(z, k3)
+        jump -= cv2.erode(z, k3)
         u = rng.random(z.shape, dtype=np.float32)  # one draw serves dropout and holes
-        out[edges & (u < self.edge_dropout)] = 0.0
-        holes = (u > 1.0 - self.hole_fraction).astype(np.uint8)
+        drop = jump > self.edge_threshold
+        drop &= u < self.edge_dropout
+        np.putmask(out, drop, 0.0)
+        holes = (u > 1.0 - self.hole_fraction).view(np.uint8)
         if holes.any():
-            holes = cv2.dilate(holes, np.ones((2, 2), np.uint8)).astype(bool)
-            out[holes] = 0.0
+            np.putmask(out, cv2.dilate(holes, np.ones((2, 2), np.uint8)).view(bool), 0.0)
         return out
 
 

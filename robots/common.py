@@ -31,6 +31,7 @@ from mani_skill.agents.controllers import (
     PDEEPoseControllerConfig,
     PDJointPosController,
     PDJointPosControllerConfig,
+    PDJointPosMimicController,
     PDJointPosMimicControllerConfig,
     deepcopy_dict,
 )
@@ -203,7 +204,18 @@ def _pose_from_sapien(sp: sapien.Pose) -> Pose:
     return Pose.create(torch.from_numpy(np.concatenate([sp.p, -q if q[0] < 0 else q]).astype(np.float32))[None])
 
 
-class ClippedJointPosController(PDJointPosController):
+class _FastDriveTargetsMixin:
+    """Single CPU env: drive targets go straight to the PhysX joints (ManiSkill's path wraps each
+    joint's float in a tensor and back, ~15 us per joint per control step); same float32 values."""
+
+    def set_drive_targets(self, targets):
+        if not _single_cpu(self):
+            return super().set_drive_targets(targets)
+        for joint, target in zip(self.joints, targets[0].tolist()):
+            joint._objs[0].set_drive_target(target)
+
+
+class ClippedJointPosController(_FastDriveTargetsMixin, PDJointPosController):
     def _preprocess_action(self, action):
         action = super()._preprocess_action(action)
         return action if self._normalize_action else _clip_to_space(self, action)
@@ -226,7 +238,7 @@ class _FastEEPoseMixin:
         return _pose_from_sapien(self.root_link._objs[0].entity_pose.inv() * self.ee_link._objs[0].entity_pose)
 
 
-class ClippedEEPosController(_FastEEPoseMixin, PDEEPosController):
+class ClippedEEPosController(_FastEEPoseMixin, _FastDriveTargetsMixin, PDEEPosController):
     def _initialize_joints(self):
         super()._initialize_joints()
         self.kinematics = LimitedKinematics(self.kinematics)
@@ -238,7 +250,7 @@ class ClippedEEPosController(_FastEEPoseMixin, PDEEPosController):
     def compute_target_pose(self, prev_ee_pose_at_base: Pose, action):
         # Pose(p=delta) * prev with an identity delta rotation is exactly (prev.p + delta, prev.q)
         if self.config.use_delta and self.config.frame == "root_translation":
-            return Pose.create_from_pq(prev_ee_pose_at_base.p + action[:, :3], prev_ee_pose_at_base.q)
+            return Pose.create(torch.cat([prev_ee_pose_at_base.p + action[:, :3], prev_ee_pose_at_base.q], dim=1))
         return super().compute_target_pose(prev_ee_pose_at_base, action)
 
 
@@ -247,7 +259,7 @@ class ClippedEEPosControllerConfig(PDEEPosControllerConfig):
     controller_cls = ClippedEEPosController
 
 
-class AxisAngleEEPoseController(_FastEEPoseMixin, PDEEPoseController):
+class AxisAngleEEPoseController(_FastEEPoseMixin, _FastDriveTargetsMixin, PDEEPoseController):
     """EE delta pose: (dx, dy, dz) m in the base frame + axis-angle (rad) about the TCP, base-aligned."""
 
     def _initialize_joints(self):
@@ -289,6 +301,15 @@ def _rotvec_to_quat(rv: np.ndarray) -> np.ndarray:
 @dataclass
 class AxisAngleEEPoseControllerConfig(PDEEPoseControllerConfig):
     controller_cls = AxisAngleEEPoseController
+
+
+class MimicGripperController(_FastDriveTargetsMixin, PDJointPosMimicController):
+    pass
+
+
+@dataclass
+class MimicGripperControllerConfig(PDJointPosMimicControllerConfig):
+    controller_cls = MimicGripperController
 
 
 # --------------------------------------------------------------------------------------------- #
@@ -334,7 +355,7 @@ class S2RAgent(BaseAgent):
     # ---- controllers -------------------------------------------------------------------------
     def _gripper_config(self):
         left, right = self.gripper_joint_names
-        return PDJointPosMimicControllerConfig(
+        return MimicGripperControllerConfig(
             self.gripper_joint_names, lower=self.gripper_closed, upper=self.gripper_open,
             stiffness=self.gripper_stiffness, damping=self.gripper_damping,
             force_limit=self.gripper_force_limit, normalize_action=True,  # -1 closed, +1 open
