@@ -21,7 +21,7 @@ FINGER_CLEARANCE = 0.012  # m between the TCP and the cube face while pushing
 TIP_CLEARANCE = 0.004     # m between the closed fingertips and the table while pushing
 PUSH_SPEED = 0.01         # m per step along the push
 LOST_OFFSET = 0.6         # cube centre this many half sizes off the push line: re-approach
-ATTEMPTS = 3              # approaches per episode
+ATTEMPTS = 4              # approaches per episode
 _TIP_DROP: dict[str, float] = {}  # robot -> TCP height above its lowest fingertip point
 
 
@@ -103,11 +103,13 @@ class PushCubeExpert(WaypointExpert):
             return np.linalg.norm(to_goal) < 2 * self.half or float(to_goal @ line(s)[:2]) < 0
 
         def lost(s) -> bool:
-            # the cube slid sideways off the push line (it turns and slips off narrow fingers from
-            # here) or out from in front of the fingers: back off and approach it afresh
-            rel = (s["cube_pos"] - s["tcp_pos"])[:2]
+            # the cube slid sideways off the push line, where it turns and slips off narrow
+            # fingers (measured on the cube, not the fingers, so that action noise on the fingers
+            # does not trigger it), or the fingers got past it: back off and approach it afresh
             d = line(s)[:2]
-            return abs(rel[0] * d[1] - rel[1] * d[0]) > LOST_OFFSET * self.half or float(rel @ d) < 0
+            off = (s["cube_pos"] - s["goal_pos"])[:2]
+            passed = float((s["cube_pos"] - s["tcp_pos"])[:2] @ d) < 0
+            return abs(off[0] * d[1] - off[1] * d[0]) > LOST_OFFSET * self.half or passed
 
         def attempt(k: int) -> list[Phase]:
             # the first approach comes down from the ready pose; a new one from just over the cube
