@@ -11,6 +11,10 @@ resets included):
   s2r_state      s2r PickCube, Panda, no rendering (obs_mode=state_dict): our physics-only rate
   stock_rgbd     ManiSkill PickCube-v1, stock panda, obs_mode=rgbd (its base_camera)
   stock_state    ManiSkill PickCube-v1, stock panda, obs_mode=state (physics only)
+
+Prints the load average (the host is shared: wall-clock rates swing 2-3x with load) and, next to
+each median rate, the process CPU time per step (all threads, lavapipe's included), which moves
+less with load than wall time does.
 """
 from __future__ import annotations
 
@@ -45,20 +49,23 @@ def make(name: str, size: int):
                     sensor_configs=dict(width=size, height=size))
 
 
-def run_steps(env, n: int, seed: int) -> float:
-    """Seconds for n steps of random actions (resetting when an episode ends)."""
+def run_steps(env, n: int, seed: int, cpu: list | None = None) -> float:
+    """Seconds for n steps of random actions (resetting when an episode ends); appends the
+    process CPU seconds (all threads, so lavapipe's too) to ``cpu`` when given."""
     import numpy as np
 
     rng = np.random.default_rng(seed)
     space = getattr(env.unwrapped, "single_action_space", env.action_space)
     low, high = np.asarray(space.low).reshape(-1), np.asarray(space.high).reshape(-1)
     shape = space.shape
-    t = time.perf_counter()
+    t, c = time.perf_counter(), time.process_time()
     for _ in range(n):
         a = rng.uniform(low, high).astype(np.float32).reshape(shape)
         _, _, term, trunc, _ = env.step(a)
         if bool(np.asarray(term).any()) or bool(np.asarray(trunc).any()):
             env.reset()
+    if cpu is not None:
+        cpu.append(time.process_time() - c)
     return time.perf_counter() - t
 
 
@@ -124,6 +131,7 @@ def main(argv: list[str] | None = None) -> int:
     import torch
 
     torch.set_num_threads(1)
+    print(f"load average at start: {' '.join(f'{x:.2f}' for x in os.getloadavg())}", flush=True)
     names = args.configs.split(",")
     envs = {}
     for n in names:
@@ -133,9 +141,10 @@ def main(argv: list[str] | None = None) -> int:
         run_steps(envs[n], 5, 0)  # warm-up
         print(f"created {n:14} in {time.perf_counter() - t:5.1f} s", flush=True)
     rates: dict[str, list[float]] = {n: [] for n in names}
+    cpu: dict[str, list[float]] = {n: [] for n in names}
     for r in range(args.rounds):
         for n in names:
-            rates[n].append(args.steps / run_steps(envs[n], args.steps, r))
+            rates[n].append(args.steps / run_steps(envs[n], args.steps, r, cpu[n]))
         print(f"round {r + 1}: " + ", ".join(f"{n} {rates[n][-1]:.1f}" for n in names), flush=True)
     rend = {n: render_ms(envs[n], 30) for n in names if n.endswith(("front", "stereo", "multiview", "rgbd"))}
     for e in envs.values():
@@ -144,7 +153,8 @@ def main(argv: list[str] | None = None) -> int:
     print(f"\nmedian steps/s over {args.rounds} rounds x {args.steps} steps ({args.size}x{args.size}, "
           f"{CONTROL}, random actions):")
     for n in names:
-        print(f"  {n:14} {med[n]:8.1f}")
+        ms = 1000 * statistics.median(cpu[n]) / args.steps
+        print(f"  {n:14} {med[n]:8.1f}   (process CPU {ms:6.2f} ms/step, i.e. {1000 / ms:6.1f} steps per CPU-second)")
     print("ratios:")
     if "s2r_front" in med:
         for ref in ("stock_rgbd", "stock_state", "s2r_state"):
@@ -158,6 +168,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"  {n:14} {ms:7.2f}")
     if "s2r_front" in rend and "stock_rgbd" in rend:
         print(f"  stock_rgbd / s2r_front render = {rend['stock_rgbd'] / rend['s2r_front']:.1f}x")
+    print(f"load average after the single-process rounds: {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
     if args.workers > 1:
         one = vector_rate(1, args.steps, args.size)
         many = vector_rate(args.workers, args.steps, args.size)
