@@ -1,6 +1,8 @@
 """PushCube: closed fingers behind the cube on the cube->target line, lowered until the fingertips
 just clear the table, then a straight push along that line, each step shortened along its own
-direction, until the cube is inside the target.
+direction, until the cube is inside the target. A cube that slides off the line (or out from in
+front of the fingers) gets a fresh approach: lift, move behind it on the new cube->target line,
+lower, push (up to ATTEMPTS approaches; noise-free episodes need one).
 
 Why the fingertips and not the TCP: PIPER's TCP (finger-pad centre) sits ~2 cm above its
 fingertips, so a TCP height taken from the cube size (0.8 half sizes) drove its fingers into the
@@ -66,7 +68,7 @@ class PushCubeExpert(WaypointExpert):
 
     def push_height(self) -> float:
         # fingertips just above the table: the closed fingers then cover the cube's face from its
-        # bottom edge up, so the push passes below the cube's centre of mass and cannot tip it
+        # bottom edge up, and the push passes below the cube's centre of mass rather than above it
         return max(self.tip_drop + TIP_CLEARANCE, 0.8 * self.half, 0.01)
 
     def phases(self) -> list[Phase]:
