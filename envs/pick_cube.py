@@ -18,6 +18,9 @@ class PickCubeEnv(S2RTabletopEnv):
     EPISODE_STEPS = 100
     MAX_REWARD = 5.0
     GOAL_THRESH = 0.025
+    # Visible goal: 2 cm radius (~10 px at 128x128, as large as the cube) so an image policy
+    # can find it; a 1.2 cm sphere was ~5 px and a stereo policy located it only to ~8 cm.
+    GOAL_RADIUS = 0.02
     MAX_GOAL_HEIGHT = 0.25  # m above the cube's rest height, scaled by the workspace scale
     INSTRUCTIONS = (
         "pick up the red cube and move it to the green target",
@@ -32,7 +35,7 @@ class PickCubeEnv(S2RTabletopEnv):
 
     def _load_objects(self) -> None:
         self.cube = self.build_cube("cube", self.cube_half, self.CUBE_RGB)
-        self.goal_site = self.build_marker("goal_site", "sphere", 0.012, (0.1, 0.85, 0.1))
+        self.goal_site = self.build_marker("goal_site", "sphere", self.GOAL_RADIUS, (0.1, 0.85, 0.1))
 
     def _colored_objects(self):
         return [(self.cube, self.CUBE_RGB)]

@@ -24,10 +24,10 @@ class EnvSection:
 
 @dataclass
 class DemosSection:
-    episodes: int = 100                  # per task
+    episodes: int = 400                  # per task (distinct scenes matter more than frames)
     workers: int = 2
     seed: int = 0                        # demo seeds are seed .. seed+n (eval seeds are disjoint)
-    noise: float = 0.0                   # DART: executed = expert + N(0, noise) (labels stay clean)
+    noise: float = 0.005                 # DART: executed = expert + N(0, noise) (labels stay clean)
     dir: str = ""                        # "" = <runs root>/demos/<task>-<robot>-<rig>-<rand>-<HxW> (shared)
 
 
@@ -43,7 +43,7 @@ def _default_policy() -> dict[str, Any]:
 
 @dataclass
 class BCSection:
-    steps: int = 3000
+    steps: int = 4000
     batch_size: int = 32
     lr: float = 1e-3
     weight_decay: float = 1e-4

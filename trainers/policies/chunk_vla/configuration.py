@@ -33,7 +33,8 @@ class ChunkVLAConfig:
     proprio_tcp: int = -1            # start of the base-frame TCP position in proprio (from the env); -1: none
     points_width: int = 32
     detach_points: bool = True       # the head learns on the estimates; only the point losses train the module
-    image_tokens: bool = True        # the pooled image-token grid in the context (ablation switch)
+    image_tokens: bool = False       # the pooled image-token grid in the context (ablation switch; off:
+                                     # the head learnt spurious image cues and ignored the object points)
 
     # Fusion + head.
     d_model: int = 128

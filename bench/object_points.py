@@ -1,0 +1,83 @@
+"""Accuracy of a trained policy's object points (triangulated heatmap keypoints) on held-out
+expert episodes: pixel error per camera and object, 3-D error per object and axis.
+
+    python bench/object_points.py runs/<run> [-n 20] [--rand L2] [--seed 2000000] [--stage bc]
+
+Held-out episodes are recorded with the run's task / robot / rig at seeds ``--seed``.. (the
+demos use 0.., evaluation 1,000,000..) into a cache folder beside the run's demos, once.
+"""
+from __future__ import annotations
+
+import argparse
+import time
+from pathlib import Path
+
+import torch
+
+from s2r.trainers.batching import obs_to_batch
+from s2r.trainers.demos import DemoConfig, record_demos
+from s2r.trainers.policies.chunk_vla.points import project
+from s2r.trainers.run import load_policy
+
+
+def held_out(cfg, rand: str, n: int, seed: int, root: Path):
+    task = cfg.env.tasks[0]
+    h, w = cfg.env.image_size
+    out = root / f"heldout-{task}-{cfg.env.robot}-{cfg.env.cameras}-{rand}-{h}x{w}-s{seed}"
+    dcfg = DemoConfig(task=task, robot=cfg.env.robot, cameras=cfg.env.cameras, rand=rand, n=n, seed=seed,
+                      image_size=(h, w), control_mode=cfg.env.control_mode)
+    return record_demos(dcfg, out, progress=True)
+
+
+def object_names(task: str, offsets: list[int]) -> list[str]:
+    from s2r.envs import TASKS
+
+    out, off = {}, 0
+    for name, dim in TASKS.get(task).PRIVILEGED_LAYOUT:
+        out[off] = name.removesuffix("_pos")
+        off += dim
+    return [out.get(o, str(o)) for o in offsets]
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("run")
+    ap.add_argument("-n", type=int, default=20)
+    ap.add_argument("--rand", default=None, help="level (default: the run's)")
+    ap.add_argument("--seed", type=int, default=2_000_000)
+    ap.add_argument("--stage", default="best")
+    a = ap.parse_args()
+    policy, cfg = load_policy(Path(a.run), a.stage)
+    if getattr(policy, "n_pts", 0) == 0:
+        raise SystemExit("this run's policy has no object points (policy.object_points is empty)")
+    rand = a.rand or cfg.env.rand
+    t0 = time.time()
+    ds = held_out(cfg, rand, a.n, a.seed, Path(a.run).parent / "demos")
+    px, cm, axis, n_frames = 0.0, 0.0, 0.0, 0
+    for i in range(len(ds)):
+        ep = ds.episode(i)
+        b = obs_to_batch(ep["obs"], policy.config.cameras, torch.zeros(384), privileged=True)
+        with torch.no_grad():
+            pts, uv = policy.object_points(b)
+        tgt = b["privileged"][:, policy.point_index].view(-1, policy.n_pts, 3)
+        true_uv, _ = project(tgt, b["intrinsic"], b["extrinsic"])
+        t = pts.shape[0]
+        px = px + (uv - true_uv).norm(dim=-1).sum(0)             # [N, K]
+        cm = cm + (pts - tgt).norm(dim=-1).sum(0) * 100           # [K]
+        axis = axis + (pts - tgt).abs().sum(0) * 100              # [K, 3]
+        n_frames += t
+    px, cm, axis = px / n_frames, cm / n_frames, axis / n_frames
+    cams = policy.config.cameras
+    names = object_names(cfg.env.tasks[0], list(policy.config.object_points))
+    print(f"object points of {a.run} ({a.stage}), {len(ds)} held-out episodes at {rand}, {n_frames} frames")
+    print("| object | " + " | ".join(f"px err {c}" for c in cams) + " | 3-D err cm | |dx| | |dy| | |dz| cm |")
+    print("|---|" + "---|" * (len(cams) + 4))
+    for k in range(policy.n_pts):
+        row = [f"{float(px[c, k]):.2f}" for c in range(len(cams))]
+        print(f"| {names[k]} | " + " | ".join(row) + f" | {float(cm[k]):.2f} | "
+              + " | ".join(f"{float(v):.2f}" for v in axis[k]) + " |")
+    print(f"wall {time.time() - t0:.0f} s")
+
+
+if __name__ == "__main__":
+    main()
