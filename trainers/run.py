@@ -162,7 +162,7 @@ def build_policy_for(cfg: TrainConfig, datasets: list) -> torch.nn.Module:
     params.update(cameras=rig_order, image_size=list(cfg.env.image_size),
                   proprio_dim=proprio_dim, action_dim=int(ep["action"].shape[-1]),
                   privileged_dim=priv_dims.pop() if len(priv_dims) == 1 else 0)
-    params.update(_geometry(cfg, proprio_dim) if params["privileged_dim"] else {"object_points": []})
+    params.update(_geometry(cfg, proprio_dim, params["privileged_dim"]))
     return build_policy(cfg.policy.get("name", "chunk_vla"), params)
 
 
@@ -176,16 +176,20 @@ def object_point_offsets(layout) -> list[int]:
     return out
 
 
-def _geometry(cfg: TrainConfig, proprio_dim: int) -> dict:
+def _geometry(cfg: TrainConfig, proprio_dim: int, privileged_dim: int) -> dict:
     """Task/robot facts the object-point module needs: where each object's position sits in the
     privileged state (the same for every task, else the module is off), the robot base, and the
     TCP's place in proprio (qpos, qvel, tcp xyz, opening: envs/base.py ``proprio``)."""
     from s2r.envs import TASKS
     from s2r.robots import get_robot
 
-    offsets = {tuple(object_point_offsets(TASKS.get(t).PRIVILEGED_LAYOUT)) for t in cfg.env.tasks}
+    layouts = [TASKS.get(t).PRIVILEGED_LAYOUT for t in cfg.env.tasks]
+    offsets = {tuple(object_point_offsets(lay)) for lay in layouts}
+    # the datasets' privileged vectors must be the layout the offsets come from
+    same_size = all(sum(d for _, d in lay) == privileged_dim for lay in layouts)
     spec = get_robot(cfg.env.robot)
-    return {"object_points": list(offsets.pop()) if len(offsets) == 1 else [],
+    usable = privileged_dim > 0 and same_size and len(offsets) == 1
+    return {"object_points": list(offsets.pop()) if usable else [],
             "base_xyz": [float(v) for v in spec.base_xyz], "proprio_tcp": proprio_dim - 4}
 
 

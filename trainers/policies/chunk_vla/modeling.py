@@ -164,6 +164,10 @@ class ChunkVLA(nn.Module):
         if cfg.keypoints > 0 and len(cfg.encoder_channels) < 2:
             raise S2RError("chunk_vla: keypoints need at least one conv stage (encoder_channels with "
                            "2+ entries); set policy.keypoints=0 otherwise.")
+        if cfg.use_points and cfg.object_points and max(cfg.object_points) + 3 > cfg.privileged_dim:
+            raise S2RError(f"chunk_vla: object_points {cfg.object_points} index past privileged_dim "
+                           f"{cfg.privileged_dim}; each entry is the offset of an object's xyz in the "
+                           "task's privileged state (docs/envs.md), or set policy.use_points=false.")
         n_cam, d = len(cfg.cameras), cfg.d_model
         self.use_depth = bool(cfg.use_depth)       # plain attributes: scriptable forward
         self.encoder_input = int(cfg.encoder_input)
