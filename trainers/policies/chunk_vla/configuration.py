@@ -32,6 +32,8 @@ class ChunkVLAConfig:
     base_xyz: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])  # robot base in world (from the robot)
     proprio_tcp: int = -1            # start of the base-frame TCP position in proprio (from the env); -1: none
     points_width: int = 32
+    point_fine_scale: float = 0.0    # >0: the point tokens also get offset/scale clamped to ±3 (fine alignment
+                                     # near the object, where a 1-2 cm error decides the grasp); 0: off
     detach_points: bool = True       # the head learns on the estimates; only the point losses train the module
     image_tokens: bool = False       # the pooled image-token grid in the context (ablation switch; off:
                                      # the head learnt spurious image cues and ignored the object points)

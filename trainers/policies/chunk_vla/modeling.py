@@ -184,7 +184,8 @@ class ChunkVLA(nn.Module):
         # object points (points.py): off without targets (object_points) or when switched off
         self.n_pts = len(cfg.object_points) if cfg.use_points else 0
         self.points = ObjectPoints(max(self.n_pts, 1), 4 if cfg.use_depth else 3, cfg.points_width, n_cam)
-        self.pt_mlp = nn.Sequential(nn.Linear(6, d), nn.GELU(), nn.Linear(d, d))
+        self.fine_scale = float(cfg.point_fine_scale)
+        self.pt_mlp = nn.Sequential(nn.Linear(9 if self.fine_scale > 0 else 6, d), nn.GELU(), nn.Linear(d, d))
         self.pt_emb = nn.Parameter(torch.randn(max(self.n_pts, 1), d) * 0.02)
         self.image_tokens = bool(cfg.image_tokens)
         self.detach_points = bool(cfg.detach_points)
@@ -254,6 +255,8 @@ class ChunkVLA(nn.Module):
         else:
             rel = torch.zeros_like(base)
         feat = torch.cat([base / 0.3, rel / 0.1], dim=-1)
+        if self.fine_scale > 0:
+            feat = torch.cat([feat, (rel / self.fine_scale).clamp(-3.0, 3.0)], dim=-1)
         return self.pt_mlp(feat) + self.pt_emb.unsqueeze(0) + self.type_emb[5]
 
     def encode(self, batch: dict[str, Tensor]) -> Tensor:
