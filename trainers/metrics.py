@@ -91,7 +91,8 @@ def plot_curves(run_dir: Path) -> Path:
         if x:
             axes[1].plot(x, y, label=name)
     axes[1].set(title="PPO fine-tuning", xlabel="env frames")
-    axes[1].legend()
+    if axes[1].lines:  # no PPO stage: an empty panel without a legend warning
+        axes[1].legend()
     levels = sorted({r["name"].split("/")[0] for r in rows if r["stage"].startswith("eval_")})
     width = 0.35
     for j, stage in enumerate(("eval_bc", "eval_ppo")):
