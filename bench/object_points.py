@@ -52,7 +52,7 @@ def main() -> None:
         raise SystemExit("this run's policy has no object points (policy.object_points is empty)")
     rand = a.rand or cfg.env.rand
     t0 = time.time()
-    ds = held_out(cfg, rand, a.n, a.seed, Path(a.run).parent / "demos")
+    ds = held_out(cfg, rand, a.n, a.seed, Path(a.run) / "heldout")  # per run: the scene is that of the run's code
     px, cm, axis, n_frames = 0.0, 0.0, 0.0, 0
     for i in range(len(ds)):
         ep = ds.episode(i)
