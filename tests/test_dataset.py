@@ -113,3 +113,16 @@ def test_incompatible_append_refused(tmp_path):
     DemoDataset.create(tmp_path / "d", META)
     with pytest.raises(S2RError, match="robot='panda'"):
         DemoDataset.open_or_create(tmp_path / "d", {**META, "robot": "piper"})
+
+
+def test_dataset_from_an_older_scene_is_refused(tmp_path):
+    """Frames recorded before the scene code changed (e.g. a resized marker) must not be reused."""
+    from s2r.trainers.demos import DemoConfig, dataset_meta, scene_fingerprint
+
+    meta = dataset_meta(DemoConfig(task="PickCube"), 4)
+    assert meta["scene"] == scene_fingerprint("PickCube") != scene_fingerprint("PushCube")
+    DemoDataset.create(tmp_path / "d", {**meta, "scene": "000000000000"})
+    with pytest.raises(S2RError, match="older scene"):
+        DemoDataset.open_or_create(tmp_path / "d", meta)
+    DemoDataset.open_or_create(tmp_path / "d2", meta)       # a fresh folder is fine
+    assert DemoDataset.open_or_create(tmp_path / "d2", meta).meta["scene"] == meta["scene"]

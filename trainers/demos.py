@@ -48,10 +48,26 @@ def rig_fingerprint(cameras: str) -> str:
     return hashlib.sha1(repr(RIGS.get(cameras)).encode()).hexdigest()[:12]
 
 
+def scene_fingerprint(task: str) -> str:
+    """Short hash of the code that builds the task's scene (its module, the shared base env, the
+    cameras and the randomisation tables): a marker resized or a range changed means recorded
+    frames no longer match what the env renders, so such a dataset is refused, not reused."""
+    import hashlib
+    import inspect
+
+    from s2r.domain_rand import levels
+    from s2r.envs import TASKS, base, cameras
+
+    h = hashlib.sha1()
+    for mod in (inspect.getmodule(TASKS.get(task)), base, cameras, levels):
+        h.update(inspect.getsource(mod).encode())
+    return h.hexdigest()[:12]
+
+
 def dataset_meta(cfg: DemoConfig, action_dim: int) -> dict[str, Any]:
     return dict(task=cfg.task, robot=cfg.robot, cameras=cfg.cameras, rand=cfg.rand,
                 control_mode=cfg.control_mode, image_size=list(cfg.image_size), action_dim=action_dim,
-                rig=rig_fingerprint(cfg.cameras))
+                rig=rig_fingerprint(cfg.cameras), scene=scene_fingerprint(cfg.task))
 
 
 # ---------------------------------------------------------------------------- one episode
