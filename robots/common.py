@@ -304,7 +304,7 @@ class AxisAngleEEPoseControllerConfig(PDEEPoseControllerConfig):
 
 
 class MimicGripperController(_FastDriveTargetsMixin, PDJointPosMimicController):
-    pass
+    """ManiSkill's mimic gripper controller with the single-env fast drive-target path."""
 
 
 @dataclass

@@ -117,14 +117,14 @@ class DemoDataset:
         return cls.create(root, meta)
 
     def require_compatible(self, meta: dict[str, Any]) -> None:
-        for k in META_KEYS_REQUIRED + ("image_size", "rig", "scene"):
+        for k in META_KEYS_REQUIRED + ("image_size", "scene"):
             if k in meta and k in self.meta and _norm(meta[k]) != _norm(self.meta[k]):
-                if k in ("rig", "scene"):
+                if k == "scene":
                     raise S2RError(
-                        f"Dataset {str(self.root)!r} was recorded with an older "
-                        f"{'camera placement' if k == 'rig' else 'scene (task, base env, cameras or randomisation code)'}"
-                        f" (fingerprint {self.meta[k]}, now {meta[k]}), so its frames no longer match what the env "
-                        "renders. Record into another --out folder, or delete this one to re-record."
+                        f"Dataset {str(self.root)!r} was recorded with an older scene (task, base env, "
+                        f"camera or randomisation code; fingerprint {self.meta[k]}, now {meta[k]}), so its "
+                        "frames no longer match what the env renders. Record into another --out folder, "
+                        "or delete this one to re-record."
                     )
                 raise S2RError(
                     f"Dataset {str(self.root)!r} was recorded with {k}={self.meta[k]!r}, but {meta[k]!r} "

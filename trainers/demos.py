@@ -38,20 +38,11 @@ class DemoConfig:
     env_kwargs: dict[str, Any] = field(default_factory=dict)
 
 
-def rig_fingerprint(cameras: str) -> str:
-    """Short hash of the rig's camera placement: demos recorded before a rig changed must not be
-    appended to or silently reused for a policy that will see the new views."""
-    import hashlib
-
-    from s2r.envs.cameras import RIGS
-
-    return hashlib.sha1(repr(RIGS.get(cameras)).encode()).hexdigest()[:12]
-
-
 def scene_fingerprint(task: str) -> str:
     """Short hash of the code that builds the task's scene (its module, the shared base env, the
-    cameras and the randomisation tables): a marker resized or a range changed means recorded
-    frames no longer match what the env renders, so such a dataset is refused, not reused."""
+    camera rigs and their placement, the randomisation tables): a camera moved, a marker resized
+    or a range changed means recorded frames no longer match what the env renders, so such a
+    dataset is refused, not reused."""
     import hashlib
     import inspect
 
@@ -67,7 +58,7 @@ def scene_fingerprint(task: str) -> str:
 def dataset_meta(cfg: DemoConfig, action_dim: int) -> dict[str, Any]:
     return dict(task=cfg.task, robot=cfg.robot, cameras=cfg.cameras, rand=cfg.rand,
                 control_mode=cfg.control_mode, image_size=list(cfg.image_size), action_dim=action_dim,
-                rig=rig_fingerprint(cfg.cameras), scene=scene_fingerprint(cfg.task))
+                scene=scene_fingerprint(cfg.task))
 
 
 # ---------------------------------------------------------------------------- one episode

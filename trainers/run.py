@@ -127,9 +127,9 @@ def stage_demos(cfg: TrainConfig, run_dir: Path, progress: bool) -> list[str]:
                           noise=cfg.demos.noise,
                           image_size=tuple(cfg.env.image_size), control_mode=cfg.env.control_mode)
         existing = DemoDataset.open(d) if (d / "meta.json").exists() else None
-        if existing is not None:  # same task/rig/camera placement, or a clear error
-            existing.require_compatible(dataset_meta(dcfg, existing.meta["action_dim"]))
         if existing is not None and len(existing) >= cfg.demos.episodes:
+            # same task, rig and scene code, or a clear error (record_demos checks when appending)
+            existing.require_compatible(dataset_meta(dcfg, existing.meta["action_dim"]))
             print(f"[demos] reusing {len(existing)} episodes in {d}")
         else:
             record_demos(dcfg, d, progress=progress)

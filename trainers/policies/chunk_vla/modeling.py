@@ -241,9 +241,11 @@ class ChunkVLA(nn.Module):
 
     def object_points(self, batch: dict[str, Tensor]) -> tuple[Tensor, Tensor]:
         """World positions [B, K, 3] of the task's objects and their pixels [B, N, K, 2]."""
+        return self._points(self._images(batch["rgb"], batch.get("depth")), batch)
+
+    def _points(self, full: Tensor, batch: dict[str, Tensor]) -> tuple[Tensor, Tensor]:
         rgb = batch["rgb"]
-        img = self._images(rgb, batch.get("depth"))
-        pts, uv, _conf = self.points(img, (rgb.shape[2], rgb.shape[3]), batch["intrinsic"].float(),
+        pts, uv, _conf = self.points(full, (rgb.shape[2], rgb.shape[3]), batch["intrinsic"].float(),
                                      batch["extrinsic"].float(), batch.get("depth"))
         return pts, uv
 
@@ -275,8 +277,7 @@ class ChunkVLA(nn.Module):
         pts = full.new_zeros(b, 0, 3)
         uv = full.new_zeros(b, n, 0, 2)
         if self.n_pts > 0:
-            pts, uv, _conf = self.points(full, (rgb.shape[2], rgb.shape[3]), batch["intrinsic"].float(),
-                                         batch["extrinsic"].float(), batch.get("depth"))
+            pts, uv = self._points(full, batch)
         img = self._resized(full)
         tok, kp = self.encoder(img, cond.repeat_interleave(n, dim=0))        # [B*N, G², d], [B*N, K, 2]
         tok = tok.reshape(b, n, -1, tok.shape[-1])
