@@ -57,10 +57,13 @@ def test_info_on_damaged_dataset_is_clear(small_dataset, tmp_path):
     assert "damaged" in r.stderr and "000001" in r.stderr
 
 
+N_RESUME = 24  # enough that the kill lands mid-recording: 6 short episodes could all finish between polls
+
+
 def test_killed_recording_resumes(tmp_path):
     out = tmp_path / "ds"
     cmd = CLI + ["demos", "--env", "PickCube", "--robot", "panda", "--cameras", "front", "--rand", "L0",
-                 "-n", "6", "--size", "32", "--out", str(out)]
+                 "-n", str(N_RESUME), "--size", "32", "--out", str(out)]
     p = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
     deadline = time.time() + 240
     while time.time() < deadline:
@@ -75,10 +78,10 @@ def test_killed_recording_resumes(tmp_path):
     p.wait()
     before = DemoDataset.open(out, verify=True)
     n_before, seeds_before = len(before), before.seeds()
-    assert 2 <= n_before < 6
+    assert 2 <= n_before < N_RESUME
     r = subprocess.run(cmd, capture_output=True, text=True, timeout=400)
     assert r.returncode == 0, r.stderr[-2000:]
     after = DemoDataset.open(out, verify=True)
-    assert len(after) == 6
-    assert seeds_before <= after.seeds() and len(after.seeds()) == 6
+    assert len(after) == N_RESUME
+    assert seeds_before <= after.seeds() and len(after.seeds()) == N_RESUME
     assert not [p for p in (out / "episodes").iterdir() if p.name.startswith(".tmp")]
