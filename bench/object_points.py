@@ -52,8 +52,12 @@ def main() -> None:
         raise SystemExit("this run's policy has no object points (policy.object_points is empty)")
     rand = a.rand or cfg.env.rand
     t0 = time.time()
+    from s2r.envs import TASKS
+
+    layout = TASKS.get(cfg.env.tasks[0]).PRIVILEGED_LAYOUT
     ds = held_out(cfg, rand, a.n, a.seed, Path(a.run) / "heldout")  # per run: the scene is that of the run's code
     px, cm, axis, n_frames = 0.0, 0.0, 0.0, 0
+    per_frame, grasped = [], []
     for i in range(len(ds)):
         ep = ds.episode(i)
         b = obs_to_batch(ep["obs"], policy.config.cameras, torch.zeros(384), privileged=True)
@@ -64,6 +68,8 @@ def main() -> None:
         t = pts.shape[0]
         px = px + (uv - true_uv).norm(dim=-1).sum(0)             # [N, K]
         cm = cm + (pts - tgt).norm(dim=-1).sum(0) * 100           # [K]
+        per_frame.append((pts - tgt).norm(dim=-1) * 100)          # [T, K]
+        grasped.append(b["privileged"][:, -1] > 0.5 if "is_grasped" in dict(layout) else torch.zeros(t, dtype=torch.bool))
         axis = axis + (pts - tgt).abs().sum(0) * 100              # [K, 3]
         n_frames += t
     px, cm, axis = px / n_frames, cm / n_frames, axis / n_frames
@@ -76,6 +82,16 @@ def main() -> None:
         row = [f"{float(px[c, k]):.2f}" for c in range(len(cams))]
         print(f"| {names[k]} | " + " | ".join(row) + f" | {float(cm[k]):.2f} | "
               + " | ".join(f"{float(v):.2f}" for v in axis[k]) + " |")
+    # where the error comes from: the median frame, and frames with / without the cube in hand
+    # (carrying, the gripper and cube hide the goal from one or both cameras)
+    err, g = torch.cat(per_frame), torch.cat(grasped)
+    print("| object | median cm | 90th pct cm | mean cm, cube not grasped | mean cm, cube grasped |")
+    print("|---|---|---|---|---|")
+    for k in range(policy.n_pts):
+        e = err[:, k]
+        free = f"{float(e[~g].mean()):.2f}" if (~g).any() else "-"
+        held = f"{float(e[g].mean()):.2f}" if g.any() else "-"
+        print(f"| {names[k]} | {float(e.median()):.2f} | {float(e.quantile(0.9)):.2f} | {free} | {held} |")
     print(f"wall {time.time() - t0:.0f} s")
 
 

@@ -27,7 +27,7 @@ def make_env(task: str, robot: str = "panda", cameras: str = "stereo", rand: str
              image_size: tuple[int, int] = (128, 128), control_mode: str = "pd_ee_delta_pos",
              seed: int | None = None, transfer: Any = None, obs_mode: str = "rgb+depth",
              reward_mode: str = "normalized_dense", max_episode_steps: int | None = None,
-             **kw: Any) -> gym.Env:
+             terminate_on_success: bool = True, **kw: Any) -> gym.Env:
     validate(task, robot, cameras, rand, control_mode)
     if obs_mode not in ("rgb+depth", "state_dict"):
         raise S2RError(f"Unknown obs_mode {obs_mode!r}. Accepted values: rgb+depth (cameras), "
@@ -41,7 +41,7 @@ def make_env(task: str, robot: str = "panda", cameras: str = "stereo", rand: str
                    control_mode=control_mode, reward_mode=reward_mode,
                    sim_backend="physx_cpu", render_backend="cpu",
                    max_episode_steps=max_episode_steps or cls.EPISODE_STEPS, **kw)
-    env = S2RGymEnv(env)
+    env = S2RGymEnv(env, terminate_on_success=terminate_on_success)
     if seed is not None:
         env.reset(seed=seed)
     return env

@@ -41,10 +41,15 @@ def _scalar(v: Any) -> Any:
 
 
 class S2RGymEnv(gym.Wrapper):
-    """Unbatched numpy obs (docs/architecture.md); info has success, instruction, rand."""
+    """Unbatched numpy obs (docs/architecture.md); info has success, instruction, rand.
 
-    def __init__(self, env: gym.Env) -> None:
+    ``terminate_on_success=False`` keeps an episode running after success (only ``fail`` ends it
+    early), as ManiSkill's ``ignore_terminations``: PPO then learns to hold the goal state, which
+    success_at_end measures."""
+
+    def __init__(self, env: gym.Env, terminate_on_success: bool = True) -> None:
         super().__init__(env)
+        self.terminate_on_success = terminate_on_success
         base = env.unwrapped
         self.task = base
         obs0 = unbatch(base._init_raw_obs)
@@ -68,5 +73,6 @@ class S2RGymEnv(gym.Wrapper):
 
     def step(self, action):
         obs, reward, terminated, truncated, info = self.env.step(action)
-        return (unbatch(obs), float(_scalar(reward)), bool(_scalar(terminated)),
-                bool(_scalar(truncated)), self._info(info))
+        info = self._info(info)
+        terminated = bool(_scalar(terminated)) if self.terminate_on_success else bool(info.get("fail", False))
+        return unbatch(obs), float(_scalar(reward)), terminated, bool(_scalar(truncated)), info

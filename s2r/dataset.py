@@ -117,7 +117,7 @@ class DemoDataset:
         return cls.create(root, meta)
 
     def require_compatible(self, meta: dict[str, Any]) -> None:
-        for k in META_KEYS_REQUIRED + ("image_size", "scene"):
+        for k in META_KEYS_REQUIRED + ("image_size", "scene", "hold_steps"):
             if k in meta and k in self.meta and _norm(meta[k]) != _norm(self.meta[k]):
                 if k == "scene":
                     raise S2RError(

@@ -329,3 +329,25 @@ def test_pickcube_success_is_reachable_and_reported():
         assert obs["privileged"][-1] == 1.0  # is_grasped while holding at the goal
     finally:
         env.close()
+
+
+def test_through_success_episode_runs_to_the_time_limit():
+    """terminate_on_success=False (PPO's default) keeps the episode going after success."""
+    env = _make("PickCube", "panda", obs_mode="state_dict", terminate_on_success=False)
+    try:
+        from s2r.envs.experts import make_expert
+
+        expert = make_expert("PickCube", "panda")
+        obs, info = env.reset(seed=0)
+        expert.reset(env, obs, info)
+        seen_success, steps = False, 0
+        while True:
+            obs, reward, term, trunc, info = env.step(expert.act(obs))
+            steps += 1
+            seen_success |= info["success"]
+            assert not term
+            if trunc:
+                break
+        assert seen_success and steps == env.unwrapped.EPISODE_STEPS
+    finally:
+        env.close()

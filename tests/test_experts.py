@@ -71,3 +71,19 @@ def test_piper_push_stays_on_the_line_with_fingertips_off_the_table():
                 assert x["tcp_pos"][2] - drop > 0.0  # fingertips above the table
     finally:
         env.close()
+
+
+def test_hold_steps_record_the_goal_state_held():
+    """With hold_steps the episode goes on after the expert's first success, and the expert
+    holds it: the last recorded steps are successes (what success_at_end needs to imitate)."""
+    env = make_env("PickCube", "panda", "front", "L0", obs_mode="state_dict")
+    try:
+        expert = make_expert("PickCube", "panda")
+        short, _ = play_episode(env, expert, 101)
+        held, summary = play_episode(env, expert, 101, hold_steps=10)
+    finally:
+        env.close()
+    assert summary["success"]
+    assert len(held["action"]) == len(short["action"]) + 10
+    assert held["success"][-5:].all()
+    np.testing.assert_allclose(held["action"][: len(short["action"])], short["action"])

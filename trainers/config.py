@@ -28,6 +28,7 @@ class DemosSection:
     workers: int = 2
     seed: int = 0                        # demo seeds are seed .. seed+n (eval seeds are disjoint)
     noise: float = 0.005                 # DART: executed = expert + N(0, noise) (labels stay clean)
+    hold_steps: int = 10                 # steps recorded after success, holding it (success_at_end)
     dir: str = ""                        # "" = <runs root>/demos/<task>-<robot>-<rig>-<rand>-<HxW> (shared)
 
 
@@ -60,7 +61,8 @@ class BCSection:
 @dataclass
 class PPOSection:
     enabled: bool = True
-    total_frames: int = 12000
+    total_frames: int = 24000
+    through_success: bool = True         # episodes run to the time limit: holding success is rewarded
     frames_per_batch: int = 400
     workers: int = 2                     # collector worker processes (1 torch thread each)
     epochs: int = 4
@@ -75,7 +77,7 @@ class PPOSection:
     init_log_std: float = -1.0           # log std of the exploration noise, in normalised action units
     target_kl: float = 0.05              # stop the epoch loop of a batch once approx. KL exceeds this
     bc_coef: float = 1.0                 # weight of ||actor - frozen imitation policy||², decays linearly
-    bc_decay_frames: int = 8000          # ... to 0 over this many frames
+    bc_decay_frames: int = 12000         # ... to 0 over this many frames
     max_grad_norm: float = 0.5
     freeze_encoder: bool = True          # fine-tune fusion + head only (CPU budget)
     ckpt_every: int = 1                  # batches

@@ -34,6 +34,7 @@ class DemoConfig:
     control_mode: str = "pd_ee_delta_pos"
     keep_failures: bool = False
     noise: float = 0.0               # DART-style: executed action = expert + N(0, noise); label = expert
+    hold_steps: int = 0              # steps still recorded after success (the expert holds the goal state)
     max_attempts_factor: float = 3.0  # give up after n * factor attempts (a broken expert must not spin)
     env_kwargs: dict[str, Any] = field(default_factory=dict)
 
@@ -58,7 +59,7 @@ def scene_fingerprint(task: str) -> str:
 def dataset_meta(cfg: DemoConfig, action_dim: int) -> dict[str, Any]:
     return dict(task=cfg.task, robot=cfg.robot, cameras=cfg.cameras, rand=cfg.rand,
                 control_mode=cfg.control_mode, image_size=list(cfg.image_size), action_dim=action_dim,
-                scene=scene_fingerprint(cfg.task))
+                scene=scene_fingerprint(cfg.task), hold_steps=int(cfg.hold_steps))
 
 
 # ---------------------------------------------------------------------------- one episode
@@ -75,13 +76,17 @@ def stack_steps(steps: list[dict]) -> dict:
     return np.stack(steps)
 
 
-def play_episode(env, expert, seed: int, noise: float = 0.0) -> tuple[dict, dict]:
-    """Run the expert from ``env.reset(seed)``; return (arrays per step, summary)."""
+def play_episode(env, expert, seed: int, noise: float = 0.0, hold_steps: int = 0) -> tuple[dict, dict]:
+    """Run the expert from ``env.reset(seed)``; return (arrays per step, summary).
+
+    The episode ends ``hold_steps`` steps after the expert first succeeds in its final phase
+    (or at the time limit): an imitation policy that never saw the goal state held does not
+    stay there, and success_at_end is judged at the last step."""
     rng = np.random.default_rng(seed + 7_919)
     obs, info = env.reset(seed=seed)
     expert.reset(env, obs, info)
     observations, actions, rewards, successes = [], [], [], []
-    success_once = False
+    success_once, held = False, -1
     while True:
         label = np.asarray(expert.act(obs), dtype=np.float32)
         executed = label
@@ -97,7 +102,11 @@ def play_episode(env, expert, seed: int, noise: float = 0.0) -> tuple[dict, dict
         success_once |= s
         if truncated or (terminated and not s):
             break
-        if s and expert.done():
+        if held < 0 and s and expert.done():
+            held = 0
+        elif held >= 0:
+            held += 1
+        if held >= hold_steps:
             break
     arrays = {"obs": stack_steps(observations), "action": np.stack(actions),
               "reward": np.asarray(rewards, np.float32), "success": np.asarray(successes, bool)}
@@ -132,7 +141,7 @@ def _worker(cfg: DemoConfig, root: str, jobs: mp.Queue, results: mp.Queue, wid: 
         results.put(("ready", wid, int(env.action_space.shape[0])))
         ds_root = Path(root)
         while (seed := jobs.get()) is not None:
-            arrays, summary = play_episode(env, expert, seed, cfg.noise)
+            arrays, summary = play_episode(env, expert, seed, cfg.noise, cfg.hold_steps)
             staged = None
             if summary["success"] or cfg.keep_failures:
                 staged = ds_root / "episodes" / f".tmp-w{wid}-{seed}"
@@ -163,6 +172,10 @@ def record_demos(cfg: DemoConfig, out_dir: str | os.PathLike, progress: bool = T
     from s2r.envs.make import validate
 
     validate(cfg.task, cfg.robot, cfg.cameras, cfg.rand, cfg.control_mode)
+    if cfg.hold_steps < 0:
+        from s2r.errors import S2RError
+
+        raise S2RError(f"hold steps must be 0 or more (steps recorded after success), got {cfg.hold_steps}.")
     out_dir = Path(out_dir)
     ds = DemoDataset.open(out_dir, append=True) if (out_dir / "meta.json").exists() else None
     if ds is not None:

@@ -7,8 +7,10 @@
 * Critic: ``ValueOperator`` on privileged simulator state + proprio (the critic is never deployed).
 * Loss: ``ClipPPOLoss`` + ``GAE``, plus ``bc_coef * ||mean - mean_imitation||²`` (normalised
   action units) toward the frozen imitation policy, decaying linearly to 0 over ``bc_decay_frames``.
-* Success terminates episodes; for the value target it is treated like a time limit (bootstrap),
-  so the agent is not taught that reaching success loses future reward.
+* Episodes run through success to the time limit (``through_success``, default): the success
+  reward keeps coming while the goal state is held, so PPO learns to stay (success_at_end).
+  With ``through_success=False`` success ends an episode and, for the value target, is treated
+  like a time limit (bootstrap), so reaching success is not taught to lose future reward.
 """
 from __future__ import annotations
 
@@ -47,8 +49,10 @@ def instruction_table(task: str) -> Tensor:
     return embed_instructions(list(TASKS.get(task).INSTRUCTIONS))
 
 
-def make_ppo_env(task: str, env_kwargs: dict[str, Any], rand: str, lang_table: Tensor):
-    """One worker's env: the task's TorchRL env + the instruction embedding under ``lang``."""
+def make_ppo_env(task: str, env_kwargs: dict[str, Any], rand: str, lang_table: Tensor,
+                 through_success: bool = True):
+    """One worker's env: the task's TorchRL env + the instruction embedding under ``lang``.
+    ``through_success``: episodes run to the time limit, so holding the goal state is rewarded."""
     torch.set_num_threads(1)
     from torchrl.envs.transforms import UnaryTransform
 
@@ -56,7 +60,8 @@ def make_ppo_env(task: str, env_kwargs: dict[str, Any], rand: str, lang_table: T
 
     env = make_torchrl_env(task, env_kwargs["robot"], env_kwargs["cameras"], rand,
                            image_size=tuple(env_kwargs["image_size"]),
-                           control_mode=env_kwargs["control_mode"])
+                           control_mode=env_kwargs["control_mode"],
+                           terminate_on_success=not through_success)
     return env.append_transform(UnaryTransform(in_keys=["instruction_id"], out_keys=["lang"],
                                                fn=LangLookup(lang_table)))
 
@@ -167,8 +172,8 @@ def train_ppo(policy: nn.Module, cfg, env_cfg: dict[str, Any], tasks: list[str],
         return policy
 
     tables = {t: instruction_table(t) for t in tasks}
-    env_fns = [functools.partial(make_ppo_env, tasks[i % len(tasks)], env_cfg, rand, tables[tasks[i % len(tasks)]])
-               for i in range(cfg.workers)]
+    env_fns = [functools.partial(make_ppo_env, tasks[i % len(tasks)], env_cfg, rand, tables[tasks[i % len(tasks)]],
+                                 cfg.through_success) for i in range(cfg.workers)]
     remaining = cfg.total_frames - frames
     from torchrl.weight_update import SharedMemWeightSyncScheme
 

@@ -112,7 +112,9 @@ def demo_dir(cfg: TrainConfig, task: str, runs_root: Path) -> Path:
         return base if len(cfg.env.tasks) == 1 else base / task
     h, w = cfg.env.image_size
     noise = f"-noise{cfg.demos.noise:g}" if cfg.demos.noise > 0 else ""
-    return runs_root / "demos" / f"{task}-{cfg.env.robot}-{cfg.env.cameras}-{cfg.env.rand}-{h}x{w}-{cfg.env.control_mode}{noise}"
+    hold = f"-hold{cfg.demos.hold_steps}" if cfg.demos.hold_steps > 0 else ""
+    return runs_root / "demos" / (f"{task}-{cfg.env.robot}-{cfg.env.cameras}-{cfg.env.rand}-{h}x{w}-"
+                                  f"{cfg.env.control_mode}{noise}{hold}")
 
 
 def stage_demos(cfg: TrainConfig, run_dir: Path, progress: bool) -> list[str]:
@@ -124,7 +126,7 @@ def stage_demos(cfg: TrainConfig, run_dir: Path, progress: bool) -> list[str]:
         d = demo_dir(cfg, task, run_dir.parent)
         dcfg = DemoConfig(task=task, robot=cfg.env.robot, cameras=cfg.env.cameras, rand=cfg.env.rand,
                           n=cfg.demos.episodes, seed=cfg.demos.seed, workers=cfg.demos.workers,
-                          noise=cfg.demos.noise,
+                          noise=cfg.demos.noise, hold_steps=cfg.demos.hold_steps,
                           image_size=tuple(cfg.env.image_size), control_mode=cfg.env.control_mode)
         existing = DemoDataset.open(d) if (d / "meta.json").exists() else None
         if existing is not None and len(existing) >= cfg.demos.episodes:

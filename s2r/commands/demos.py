@@ -24,6 +24,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--workers", type=int, default=2, help="worker processes (default 2)")
     p.add_argument("--size", type=int, default=128, help="image side in pixels (default 128)")
     p.add_argument("--noise", type=float, default=0.0, help="DART noise std on executed actions (m)")
+    p.add_argument("--hold", type=int, default=0, help="steps still recorded after success, the expert "
+                   "holding the goal state (default 0; s2r train records 10)")
     p.add_argument("--keep-failures", action="store_true", help="keep unsuccessful episodes too")
     p.set_defaults(func=run_record)
     s = p.add_subparsers(dest="demos_command", metavar="SUBCOMMAND")
@@ -52,7 +54,7 @@ def run_record(args: argparse.Namespace) -> int:
 
     cfg = DemoConfig(task=args.env, robot=args.robot, cameras=args.cameras, rand=args.rand, n=args.n,
                      seed=args.seed, workers=args.workers, image_size=(args.size, args.size),
-                     noise=args.noise, keep_failures=args.keep_failures)
+                     noise=args.noise, hold_steps=args.hold, keep_failures=args.keep_failures)
     out = args.out or f"demos/{args.env}-{args.robot}-{args.cameras}-{args.rand}"
     ds = record_demos(cfg, out)
     print(f"{len(ds)} episodes in {out}")
