@@ -33,6 +33,7 @@ class Range:
     size: int = 1
     unit: str = ""
     doc: str = ""
+    avoid_hues: tuple[float, ...] = ()   # RGB colours: redraw saturated ones within AVOID_HUE_DEG of these
 
     def sample(self, rng: np.random.Generator) -> Any:
         if self.kind == "fixed":
@@ -45,6 +46,10 @@ class Range:
             lo = np.broadcast_to(np.asarray(self.low, float), (self.size,))
             hi = np.broadcast_to(np.asarray(self.high, float), (self.size,))
             v = rng.uniform(lo, hi)
+            for _ in range(100):  # rejection keeps the draw uniform over the allowed colours
+                if not _hue_clash(v, self.avoid_hues):
+                    break
+                v = rng.uniform(lo, hi)
         return _plain(v[0]) if self.size == 1 else [_plain(x) for x in v]
 
     def contains(self, value: Any) -> bool:
@@ -57,7 +62,7 @@ class Range:
             return False
         lo = np.broadcast_to(np.asarray(self.low, float), v.shape)
         hi = np.broadcast_to(np.asarray(self.high, float), v.shape)
-        ok = bool(np.all(v >= lo - 1e-9) and np.all(v <= hi + 1e-9))
+        ok = bool(np.all(v >= lo - 1e-9) and np.all(v <= hi + 1e-9)) and not _hue_clash(v, self.avoid_hues)
         return ok and (self.kind != "randint" or bool(np.all(v == np.round(v))))
 
     def describe(self) -> str:
@@ -68,7 +73,29 @@ class Range:
         lo, hi = _fmt(self.low), _fmt(self.high)
         vec = f" x{self.size}" if self.size > 1 and not isinstance(self.low, tuple) else ""
         word = "integer" if self.kind == "randint" else "U"
-        return f"{word}[{lo}, {hi}]{vec}"
+        avoid = (" not hue " + "/".join(f"{h:g}" for h in self.avoid_hues) + f"±{AVOID_HUE_DEG:g}°"
+                 if self.avoid_hues else "")
+        return f"{word}[{lo}, {hi}]{vec}{avoid}"
+
+
+# Scene colours keep clear of the task objects' hues (red cube, green goal / second cube): a
+# green wall or a green ball beside "the green target" makes the instruction ambiguous, and
+# on held-out L2 scenes such confusers were where a policy's goal estimate failed (5 of 20
+# episodes with > 6 cm median error had a saturated green table, floor, wall or distractor).
+TASK_HUES = (0.0, 120.0)
+AVOID_HUE_DEG = 30.0
+AVOID_MIN_SATURATION = 0.3
+
+
+def _hue_clash(rgb: np.ndarray, hues: tuple[float, ...]) -> bool:
+    if not hues or rgb.shape != (3,):
+        return False
+    import colorsys
+
+    h, s, _v = colorsys.rgb_to_hsv(*(float(x) for x in rgb))
+    if s < AVOID_MIN_SATURATION:
+        return False  # greys and pastels are no confusers
+    return any(abs((h * 360.0 - t + 180.0) % 360.0 - 180.0) < AVOID_HUE_DEG for t in hues)
 
 
 def _plain(v: Any) -> Any:
@@ -85,11 +112,11 @@ def _fmt(v: float | tuple[float, ...]) -> str:
     return f"{v:g}"
 
 
-def U(low, high, size: int = 1, unit: str = "", doc: str = "") -> Range:
+def U(low, high, size: int = 1, unit: str = "", doc: str = "", avoid_hues: tuple[float, ...] = ()) -> Range:
     if isinstance(low, (list, tuple)):
         size = len(low)
         low, high = tuple(low), tuple(high)
-    return Range("uniform", low, high, size=size, unit=unit, doc=doc)
+    return Range("uniform", low, high, size=size, unit=unit, doc=doc, avoid_hues=tuple(avoid_hues))
 
 
 def I(low: int, high: int, unit: str = "", doc: str = "") -> Range:
@@ -121,11 +148,11 @@ _L0: dict[str, Range] = {
 }
 
 _L1: dict[str, Range] = {
-    "table.rgb": U((0.25, 0.2, 0.15), (0.95, 0.9, 0.85), doc="table colour"),
+    "table.rgb": U((0.25, 0.2, 0.15), (0.95, 0.9, 0.85), doc="table colour", avoid_hues=TASK_HUES),
     "table.texture": C(TEXTURES, doc="table texture"),
-    "floor.rgb": U((0.05, 0.05, 0.05), (0.8, 0.8, 0.8), doc="floor colour"),
+    "floor.rgb": U((0.05, 0.05, 0.05), (0.8, 0.8, 0.8), doc="floor colour", avoid_hues=TASK_HUES),
     "floor.texture": C(TEXTURES, doc="floor texture"),
-    "background.rgb": U((0.05, 0.05, 0.05), (0.95, 0.95, 0.95), doc="background wall colour"),
+    "background.rgb": U((0.05, 0.05, 0.05), (0.95, 0.95, 0.95), doc="background wall colour", avoid_hues=TASK_HUES),
     "background.texture": C(TEXTURES, doc="background texture"),
     "object.hue_shift": U(-0.06, 0.06, unit="hue", doc="object colour hue jitter (keeps 'red' red so instructions stay true)"),
     "object.saturation": U(0.55, 1.0, doc="object colour saturation"),
@@ -133,7 +160,7 @@ _L1: dict[str, Range] = {
     "distractors.count": I(0, 3, doc="low-poly visual distractors outside the task region"),
     "distractors.shape": C(("box", "sphere", "cylinder"), doc="shape of each distractor (drawn per distractor)"),
     "distractors.size": U(0.012, 0.03, unit="m", doc="half size of each distractor"),
-    "distractors.rgb": U((0.0, 0.0, 0.0), (1.0, 1.0, 1.0), doc="colour of each distractor"),
+    "distractors.rgb": U((0.0, 0.0, 0.0), (1.0, 1.0, 1.0), doc="colour of each distractor", avoid_hues=TASK_HUES),
     "distractors.polar": U((0.0, 1.4), (2 * math.pi, 2.2), doc="(angle rad, radius in spawn-box units) around the workspace centre"),
 }
 

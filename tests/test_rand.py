@@ -93,3 +93,25 @@ def test_rand_show_bad_level_lists_accepted(capsys):
     assert main(["rand", "show", "L9"]) == 2
     err = capsys.readouterr().err
     assert "L0, L1, L2, L3" in err
+
+
+def test_scene_colours_keep_clear_of_the_task_hues():
+    """Table, floor, wall and distractor colours never take a saturated red or green (the task
+    objects' hues), while the rest of the colour range is still drawn."""
+    import colorsys
+
+    from s2r.domain_rand.levels import AVOID_HUE_DEG, AVOID_MIN_SATURATION, TASK_HUES
+
+    hues = []
+    for seed in range(300):
+        d = sample_draw(get_level("L1"), seed)
+        colours = [d["table.rgb"], d["floor.rgb"], d["background.rgb"], *d["distractors.rgb"]]
+        for rgb in colours:
+            h, s, _ = colorsys.rgb_to_hsv(*rgb)
+            if s >= AVOID_MIN_SATURATION:
+                gap = min(abs((h * 360 - t + 180) % 360 - 180) for t in TASK_HUES)
+                assert gap >= AVOID_HUE_DEG, (seed, rgb)
+                hues.append(h * 360)
+    assert len(hues) > 200 and np.histogram(hues, bins=12, range=(0, 360))[0][[2, 6, 8]].min() > 0
+    green = Range("uniform", (0.0, 0.0, 0.0), (1.0, 1.0, 1.0), size=3, avoid_hues=TASK_HUES)
+    assert not green.contains([0.1, 0.8, 0.1]) and green.contains([0.1, 0.1, 0.8])
