@@ -15,13 +15,13 @@ from s2r.trainers.policies import build_policy
 P, A, K, H = 9, 4, 5, 32
 
 
-def synthetic_episode(t: int, seed: int) -> TensorDict:
+def synthetic_episode(t: int, seed: int, p: int = P, k: int = K) -> TensorDict:
     g = torch.Generator().manual_seed(seed)
     cam = lambda: {"rgb": torch.randint(0, 256, (t, H, H, 3), generator=g, dtype=torch.uint8),
                    "intrinsic": torch.tensor([[30.0, 0, 16], [0, 30.0, 16], [0, 0, 1]]).expand(t, 3, 3).clone(),
                    "extrinsic": torch.eye(4).expand(t, 4, 4).clone()}
-    obs = {"cameras": {"left": cam(), "right": cam()}, "proprio": torch.randn(t, P, generator=g),
-           "privileged": torch.randn(t, K, generator=g), "instruction_id": torch.zeros(t, dtype=torch.int64)}
+    obs = {"cameras": {"left": cam(), "right": cam()}, "proprio": torch.randn(t, p, generator=g),
+           "privileged": torch.randn(t, k, generator=g), "instruction_id": torch.zeros(t, dtype=torch.int64)}
     # action t = 100*episode + t in dim 0, so chunk targets are checkable
     action = torch.zeros(t, A)
     action[:, 0] = torch.arange(t) + 100 * seed
@@ -29,11 +29,11 @@ def synthetic_episode(t: int, seed: int) -> TensorDict:
                       batch_size=[t])
 
 
-def make_dataset(root, lengths=(7, 5)) -> DemoDataset:
+def make_dataset(root, lengths=(7, 5), p: int = P, k: int = K) -> DemoDataset:
     ds = DemoDataset.create(root, {"task": "PickCube", "robot": "panda", "cameras": "stereo",
                                    "control_mode": "pd_ee_delta_pos", "action_dim": A, "image_size": [H, H]})
     for i, t in enumerate(lengths):
-        ds.append(synthetic_episode(t, i), EpisodeInfo(seed=i, task="PickCube", instruction=f"pick cube {i % 2}",
+        ds.append(synthetic_episode(t, i, p, k), EpisodeInfo(seed=i, task="PickCube", instruction=f"pick cube {i % 2}",
                                                       success=True, length=t, rand={}))
     return ds
 

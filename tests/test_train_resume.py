@@ -74,3 +74,45 @@ def test_resume_rejects_non_run_dir(tmp_path):
     out = subprocess.run([sys.executable, "-m", "s2r.cli", "train", "--resume", str(tmp_path)],
                          capture_output=True, text=True, timeout=60)
     assert out.returncode == 2 and "not a run directory" in " ".join(out.stderr.split())
+
+
+def test_kill9_during_ppo_then_resume(tmp_path):
+    """Killed (with its collector workers) mid-PPO, the run resumes from the last PPO checkpoint
+    and finishes with one metrics row per batch. The synthetic demos have the real PickCube/
+    Panda proprio and privileged sizes, so PPO runs on the simulator (32x32 stereo)."""
+    ds = make_dataset(tmp_path / "demos", lengths=(9, 8, 7), p=22, k=20)
+    sets = [s for s in SMALL if not s.startswith("ppo.")] + [
+        f"demos.dir={ds.root}", "demos.episodes=3", "bc.steps=20", "bc.ckpt_every=10", "ppo.enabled=true",
+        "ppo.total_frames=200", "ppo.frames_per_batch=20", "ppo.minibatch=10", "ppo.epochs=1",
+        "ppo.workers=1", "ppo.critic_warmup_batches=1", "ppo.bc_decay_frames=100"]
+    env = dict(os.environ, PYTHONUNBUFFERED="1")
+    proc = subprocess.Popen([sys.executable, "-m", "s2r.cli", "train", "--no-progress", "--env", "PickCube",
+                             "--preset", "quick", "--out", str(tmp_path / "runs")]
+                            + [x for s in sets for x in ("--set", s)],
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, env=env, text=True,
+                            start_new_session=True)
+    deadline = time.time() + 240
+    ckpt = None
+    while time.time() < deadline and proc.poll() is None:
+        found = list((tmp_path / "runs").glob("*/checkpoints/ppo_last.pt"))
+        if found and load_torch(found[0])["frames"] >= 40:
+            ckpt = found[0]
+            break
+        time.sleep(0.2)
+    assert ckpt is not None, proc.communicate()[0][-3000:]
+    os.killpg(proc.pid, signal.SIGKILL)   # the trainer and its collector worker, like kill -9 of the job
+    proc.wait()
+    run_dir = ckpt.parent.parent
+    killed_at = load_torch(ckpt)["frames"]
+    assert 40 <= killed_at < 200 and not (run_dir / "checkpoints" / "ppo.pt").exists()
+
+    out = subprocess.run([sys.executable, "-m", "s2r.cli", "train", "--no-progress", "--resume", str(run_dir)],
+                         capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stdout[-3000:] + out.stderr[-3000:]
+    assert "stages to do: ppo" in out.stdout                     # imitation was not redone
+    last = load_torch(run_dir / "checkpoints" / "ppo_last.pt")
+    assert last["frames"] == 200 and last["batches"] == 10
+    assert load_torch(run_dir / "checkpoints" / "ppo.pt")["stage"] == "ppo"
+    with open(run_dir / "metrics.csv") as f:
+        frames = [int(r["step"]) for r in csv.DictReader(f) if r["stage"] == "ppo" and r["name"] == "reward_mean"]
+    assert frames == list(range(20, 201, 20))                   # one row per batch, none lost or doubled
