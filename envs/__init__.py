@@ -26,6 +26,34 @@ def make_env(task: str, robot: str = "panda", cameras: str = "stereo", rand: str
                  seed=seed, transfer=transfer, **kw)
 
 
+def proprio_layout(n_joints: int) -> list[tuple[str, int]]:
+    """Order and sizes of ``obs["proprio"]`` (``S2RTabletopEnv.proprio`` concatenates them):
+    joint positions and velocities (arm + gripper joints, rad / m), the TCP position in the
+    robot base frame (m), the gripper opening (sum of |finger joint|)."""
+    return [("joint_pos", n_joints), ("joint_vel", n_joints), ("tcp_pos", 3), ("gripper_opening", 1)]
+
+
+def proprio_layout_for(proprio_dim: int) -> list[tuple[str, int]]:
+    """The layout of a proprio vector of ``proprio_dim`` values (the joint count follows)."""
+    from s2r.errors import S2RError
+
+    n, rest = divmod(proprio_dim - 4, 2)
+    if n < 1 or rest:
+        raise S2RError(f"A proprio vector of {proprio_dim} values does not fit s2r's layout "
+                       "(2 x joints + 3 TCP + 1 opening); was it recorded by another version?")
+    return proprio_layout(n)
+
+
+def layout_offset(layout: list[tuple[str, int]], name: str) -> int:
+    """Index of field ``name``'s first value in a flat vector with ``layout``."""
+    off = 0
+    for field, size in layout:
+        if field == name:
+            return off
+        off += size
+    raise KeyError(f"{name!r} is not in the layout {[f for f, _ in layout]}")
+
+
 def instructions(task: str) -> tuple[str, ...]:
     """The task's instruction paraphrases; ``obs["instruction_id"]`` indexes this tuple."""
     return TASKS.get(task).INSTRUCTIONS

@@ -46,7 +46,9 @@ def interface(env: Any, obs: dict) -> dict[str, Any]:
     names = joint_names(env)
     arm_dof = int(u.robot_spec.arm_dof)
     n_j = len(names)
-    layout = [["joint_pos", n_j], ["joint_vel", n_j], ["tcp_pos", 3], ["gripper_opening", 1]]
+    from s2r.envs import proprio_layout
+
+    layout = [[name, size] for name, size in proprio_layout(n_j)]
     if sum(s for _, s in layout) != obs["proprio"].shape[0]:
         raise S2RError(f"The env's proprio has {obs['proprio'].shape[0]} values; s2r's layout "
                        f"{layout} gives {sum(s for _, s in layout)}. The export interface needs updating.")

@@ -351,3 +351,26 @@ def test_through_success_episode_runs_to_the_time_limit():
         assert seen_success and steps == env.unwrapped.EPISODE_STEPS
     finally:
         env.close()
+
+
+@pytest.mark.parametrize("robot", ["panda", "piper", "widowx"])
+def test_proprio_follows_the_published_layout(robot):
+    """obs["proprio"] is s2r.envs.proprio_layout: what training and export index by name."""
+    from s2r.envs import layout_offset, proprio_layout, proprio_layout_for
+    from s2r.export.record import tcp_in_base
+
+    env = _make("PickCube", robot, obs_mode="state_dict")
+    try:
+        obs, _ = env.reset(seed=3)
+        for _ in range(3):
+            obs, *_ = env.step(env.action_space.sample())
+        u = env.unwrapped
+        n = u.agent.robot.get_qpos().shape[1]
+        layout = proprio_layout(n)
+        p = obs["proprio"]
+        assert sum(s for _, s in layout) == p.shape[0] and proprio_layout_for(p.shape[0]) == layout
+        np.testing.assert_allclose(p[:n], u.agent.robot.get_qpos()[0].numpy(), atol=1e-5)
+        t = layout_offset(layout, "tcp_pos")
+        np.testing.assert_allclose(p[t:t + 3], tcp_in_base(env)[:3, 3], atol=1e-4)
+    finally:
+        env.close()

@@ -181,8 +181,8 @@ def object_point_offsets(layout) -> list[int]:
 def _geometry(cfg: TrainConfig, proprio_dim: int, privileged_dim: int) -> dict:
     """Task/robot facts the object-point module needs: where each object's position sits in the
     privileged state (the same for every task, else the module is off), the robot base, and the
-    TCP's place in proprio (qpos, qvel, tcp xyz, opening: envs/base.py ``proprio``)."""
-    from s2r.envs import TASKS
+    TCP's place in proprio (``s2r.envs.proprio_layout``)."""
+    from s2r.envs import TASKS, layout_offset, proprio_layout_for
     from s2r.robots import get_robot
 
     layouts = [TASKS.get(t).PRIVILEGED_LAYOUT for t in cfg.env.tasks]
@@ -192,7 +192,7 @@ def _geometry(cfg: TrainConfig, proprio_dim: int, privileged_dim: int) -> dict:
     spec = get_robot(cfg.env.robot)
     usable = privileged_dim > 0 and same_size and len(offsets) == 1
     return {"object_points": list(offsets.pop()) if usable else [],
-            "base_xyz": [float(v) for v in spec.base_xyz], "proprio_tcp": proprio_dim - 4}
+            "base_xyz": [float(v) for v in spec.base_xyz], "proprio_tcp": layout_offset(proprio_layout_for(proprio_dim), "tcp_pos")}
 
 
 def _rig_order(rig: str, cams: list[str]) -> list[str]:
