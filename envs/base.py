@@ -22,6 +22,7 @@ from mani_skill.utils.structs.pose import Pose
 from s2r.domain_rand import get_level, sample_draw
 from s2r.domain_rand.transfer import TransferConfig, TransferState, parse_transfer
 from s2r.envs import scene as S
+from s2r.envs.shaders import SHADERS, prepare_picture_formats, shader_config
 from s2r.envs.cameras import RIGS, CamSpec, StructuredLightNoise, intrinsic_from_fov, look_at_matrix, sgbm_depth, workspace_frame
 from s2r.errors import unknown_name
 from s2r.robots import get_robot
@@ -67,10 +68,10 @@ class S2RTabletopEnv(BaseEnv):
         if stereo_depth not in ("none", "sgbm", "sim"):
             raise unknown_name("stereo depth mode", stereo_depth, ["none", "sgbm", "sim"])
         self.stereo_depth = stereo_depth
-        if shader not in ("minimal", "default"):
-            raise unknown_name("shader", shader, ["minimal", "default"])
-        # "minimal" (fast) shades with lights and base colour; "default" (PBR, ~2x slower)
-        # also shows L3's roughness / metallic / specular
+        if shader not in SHADERS:
+            raise unknown_name("shader", shader, SHADERS)
+        # "fast" (s2r's one-pass pack) and "minimal" shade with lights, base colour and a
+        # roughness/metallic highlight; "default" (PBR, ~2x slower than minimal): envs/shaders
         self.shader = shader
         self.depth_noise = StructuredLightNoise() if depth_noise else None
         origin, rot, scale = workspace_frame(self.robot_spec.base_xyz, self.robot_spec.spawn_center_xy,
@@ -209,19 +210,20 @@ class S2RTabletopEnv(BaseEnv):
     @property
     def _default_sensor_configs(self):
         h, w = self.image_hw
+        prepare_picture_formats(self.shader)
         out = []
         for cam in self.rig.cameras:
             pose = sapien.Pose(self._camera_matrix(cam, {})) if cam.mount == "static" else sapien.Pose(self._wrist_matrix(cam, {}))
             mount = self.agent.tcp if cam.mount == "wrist" else None
             out.append(CameraConfig(cam.name, pose, w, h, math.radians(cam.fovy_deg), 0.01, 10.0,
-                                    mount=mount, shader_pack=self.shader))
+                                    mount=mount, shader_config=shader_config(self.shader)))
         return out
 
     @property
     def _default_human_render_camera_configs(self):
         front = next(c for c in RIGS.get("front").cameras)
         return CameraConfig("render_camera", sapien.Pose(self._camera_matrix(front, {})), 256, 256,
-                            math.radians(front.fovy_deg), 0.01, 10.0, shader_pack=self.shader)
+                            math.radians(front.fovy_deg), 0.01, 10.0, shader_config=shader_config(self.shader))
 
     def _camera_matrix(self, cam: CamSpec, draw: dict) -> np.ndarray:
         eye = self.ws_to_world(cam.eye) + np.asarray(draw.get("camera.eye_offset", (0, 0, 0)))
@@ -386,7 +388,7 @@ class S2RTabletopEnv(BaseEnv):
 
     def _sim_depth(self, rc) -> np.ndarray:
         """Simulator depth in metres: minimal packs int16 millimetres, default float metres."""
-        if self.shader == "minimal":
+        if self.shader in ("minimal", "fast"):
             return -rc.get_picture("PositionSegmentation")[..., 2].astype(np.float32) / 1000.0
         return -rc.get_picture("Position")[..., 2].astype(np.float32)
 

@@ -301,6 +301,32 @@ def test_default_shader_matches_minimal_geometry(front):
         env.close()
 
 
+@pytest.mark.parametrize("level", ["L1", "L3"])
+def test_fast_shader_matches_minimal(level):
+    """s2r's one-pass shader gives minimal's image (mean difference < 2/255, same depth) at
+    L1 (textures) and L3 (1-3 coloured lights, roughness / metallic / specular), and renders
+    faster (same process, interleaved)."""
+    import time
+
+    envs = {s: _make(rand=level, shader=s, depth_noise=False) for s in ("minimal", "fast")}
+    try:
+        for seed in (3, 4):
+            obs = {s: e.reset(seed=seed)[0]["cameras"]["front"] for s, e in envs.items()}
+            a, b = obs["minimal"], obs["fast"]
+            assert b["rgb"].dtype == np.uint8 and b["rgb"].shape == a["rgb"].shape
+            assert np.abs(a["rgb"].astype(int) - b["rgb"]).mean() < 2.0
+            np.testing.assert_array_equal(a["depth"], b["depth"])
+        cost = {s: [] for s in envs}
+        for _ in range(30):
+            for s, e in envs.items():
+                t0 = time.perf_counter()
+                e.unwrapped.render_rig()
+                cost[s].append(time.perf_counter() - t0)
+        assert np.median(cost["fast"]) < np.median(cost["minimal"])
+    finally:
+        _close_all(envs.values())
+
+
 def test_pickcube_success_is_reachable_and_reported():
     """A privileged scripted pick (above cube, descend, close, carry to goal) reaches success,
     so the success rule, the goal placement and the privileged layout agree."""

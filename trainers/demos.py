@@ -41,7 +41,7 @@ class DemoConfig:
 
 def scene_fingerprint(task: str) -> str:
     """Short hash of the code that builds the task's scene (its module, the shared base env, the
-    camera rigs and their placement, the randomisation tables): a camera moved, a marker resized
+    camera rigs and their placement, the randomisation tables, s2r's shader): a camera moved, a marker resized
     or a range changed means recorded frames no longer match what the env renders, so such a
     dataset is refused, not reused."""
     import hashlib
@@ -50,9 +50,13 @@ def scene_fingerprint(task: str) -> str:
     from s2r.domain_rand import levels
     from s2r.envs import TASKS, base, cameras
 
+    from s2r.envs.shaders import FAST_DIR
+
     h = hashlib.sha1()
     for mod in (inspect.getmodule(TASKS.get(task)), base, cameras, levels):
         h.update(inspect.getsource(mod).encode())
+    for src in sorted(FAST_DIR.iterdir()):  # the shader that draws the frames
+        h.update(src.read_bytes())
     return h.hexdigest()[:12]
 
 
