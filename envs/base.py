@@ -78,6 +78,7 @@ class S2RTabletopEnv(BaseEnv):
                                                self.robot_spec.reach)
         self.ws_origin, self.ws_rot, self.ws_scale = origin, rot, scale
         self.draw: dict[str, Any] = {}
+        self._state_cache: dict[Any, Any] = {}
         self.instruction_index = 0
         self._transfer = TransferState(self.transfer_cfg)
         kwargs.setdefault("enhanced_determinism", True)  # every reset gets a fresh episode seed
@@ -258,6 +259,7 @@ class S2RTabletopEnv(BaseEnv):
 
     # ------------------------------------------------------------------ episodes
     def _initialize_episode(self, env_idx: torch.Tensor, options: dict):
+        self._state_cache.clear()
         seed = int(self._episode_seed[0])
         draw = sample_draw(self.level, seed)
         self._transfer.begin_episode(draw, seed)
@@ -270,6 +272,7 @@ class S2RTabletopEnv(BaseEnv):
         self._apply_camera_draw(draw)
         self._apply_lights(draw)
         self._apply_physics(draw)
+        self._state_cache.clear()  # objects moved
 
     def _reset_robot(self, draw: dict) -> None:
         qpos = np.asarray(self.robot_spec.rest_qpos, float).copy()
@@ -348,7 +351,10 @@ class S2RTabletopEnv(BaseEnv):
         return self.compute_dense_reward(obs=obs, action=action, info=info) / self.MAX_REWARD
 
     def arm_qvel(self) -> torch.Tensor:
-        return self.agent.robot.get_qvel()[..., : self.robot_spec.arm_dof]
+        qvel = self._state_cache.get("arm_qvel")
+        if qvel is None:  # read by both success (static) and reward; cached like pose_of
+            qvel = self._state_cache["arm_qvel"] = self.agent.robot.get_qvel()[..., : self.robot_spec.arm_dof]
+        return qvel
 
     def place_actor(self, actor, xy, z: float, yaw: float = 0.0) -> None:
         q = [math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2)]
@@ -360,7 +366,19 @@ class S2RTabletopEnv(BaseEnv):
     # ------------------------------------------------------------------ stepping / obs
     def step(self, action):
         action = self._transfer.action(action, self.single_action_space)
+        self._state_cache.clear()  # the step moves everything
         return super().step(action)
+
+    def pose_of(self, obj) -> Pose:
+        """``obj.pose`` (an actor, or a link such as ``self.agent.tcp``), read once per control
+        step: success, reward and the privileged observation read the same few poses, and every
+        ManiSkill ``.pose`` read builds a new batched Pose (several torch ops). Valid until the
+        next ``step`` or episode reset; code that teleports objects in between must not rely on it."""
+        key = id(obj)
+        pose = self._state_cache.get(key)
+        if pose is None:
+            pose = self._state_cache[key] = obj.pose
+        return pose
 
     def proprio(self) -> torch.Tensor:
         qpos = self.agent.robot.get_qpos()

@@ -51,22 +51,22 @@ class PickCubeEnv(S2RTabletopEnv):
         self.goal_site.set_position([*self.spawn_to_world(draw["goal.xy"]), z])
 
     def evaluate(self):
-        placed = torch.linalg.norm(self.goal_site.p - self.cube.pose.p, axis=1) <= self.GOAL_THRESH
+        placed = torch.linalg.norm(self.goal_site.p - self.pose_of(self.cube).p, axis=1) <= self.GOAL_THRESH
         static = torch.max(torch.abs(self.arm_qvel()), 1)[0] <= 0.2
         return {"success": placed & static, "is_obj_placed": placed, "is_robot_static": static,
                 "is_grasped": self.agent.is_grasping(self.cube)}
 
     def privileged(self, info: dict) -> torch.Tensor:
-        cube, goal, tcp = self.cube.pose, self.goal_site.p, self.agent.tcp_pose.p
+        cube, goal, tcp = self.pose_of(self.cube), self.goal_site.p, self.pose_of(self.agent.tcp).p
         grasped = info["is_grasped"].float()[:, None]
         return torch.cat([cube.p, cube.q, goal, tcp, cube.p - tcp, goal - cube.p, grasped], dim=1)
 
     def compute_dense_reward(self, obs, action, info):
-        tcp_to_obj = torch.linalg.norm(self.cube.pose.p - self.agent.tcp_pose.p, axis=1)
+        tcp_to_obj = torch.linalg.norm(self.pose_of(self.cube).p - self.pose_of(self.agent.tcp).p, axis=1)
         reward = 1 - torch.tanh(5 * tcp_to_obj)
         grasped = info["is_grasped"].float()
         reward = reward + grasped
-        obj_to_goal = torch.linalg.norm(self.goal_site.p - self.cube.pose.p, axis=1)
+        obj_to_goal = torch.linalg.norm(self.goal_site.p - self.pose_of(self.cube).p, axis=1)
         reward = reward + (1 - torch.tanh(5 * obj_to_goal)) * grasped
         static = 1 - torch.tanh(5 * torch.linalg.norm(self.arm_qvel(), axis=1))
         reward = reward + static * info["is_obj_placed"].float()

@@ -59,9 +59,9 @@ class PlaceCubeEnv(S2RTabletopEnv):
         self.region.set_position([goal[0], goal[1], 0.001])
 
     def evaluate(self):
-        off = self.cube.pose.p - self.region.p
+        off = self.pose_of(self.cube).p - self.region.p
         inside = (off[:, 0].abs() <= self.region_half) & (off[:, 1].abs() <= self.region_half)
-        on_table = (self.cube.pose.p[:, 2] - self.cube_half).abs() <= 0.005
+        on_table = (self.pose_of(self.cube).p[:, 2] - self.cube_half).abs() <= 0.005
         grasped = self.agent.is_grasping(self.cube)
         static = self.cube.is_static(lin_thresh=1e-2, ang_thresh=0.5)
         placed = inside & on_table
@@ -69,19 +69,19 @@ class PlaceCubeEnv(S2RTabletopEnv):
                 "is_grasped": grasped, "is_obj_static": static}
 
     def privileged(self, info: dict) -> torch.Tensor:
-        cube, region, tcp = self.cube.pose, self.region.p, self.agent.tcp_pose.p
+        cube, region, tcp = self.pose_of(self.cube), self.region.p, self.pose_of(self.agent.tcp).p
         half = torch.full((1, 1), self.region_half)
         return torch.cat([cube.p, cube.q, region, tcp, cube.p - tcp, region - cube.p, half,
                           info["is_grasped"].float()[:, None]], dim=1)
 
     def compute_dense_reward(self, obs, action, info):
-        tcp = self.agent.tcp_pose.p
-        reward = 1 - torch.tanh(5 * torch.linalg.norm(self.cube.pose.p - tcp, axis=1))
+        tcp = self.pose_of(self.agent.tcp).p
+        reward = 1 - torch.tanh(5 * torch.linalg.norm(self.pose_of(self.cube).p - tcp, axis=1))
         grasped = info["is_grasped"].float()
         reward = reward + grasped
         above = self.region.p.clone()
         above[:, 2] = self.cube_half + 0.03
-        carry = 1 - torch.tanh(5 * torch.linalg.norm(above - self.cube.pose.p, axis=1))
+        carry = 1 - torch.tanh(5 * torch.linalg.norm(above - self.pose_of(self.cube).p, axis=1))
         reward = reward + carry * grasped
         placed = info["is_obj_placed"].float()
         static = 1 - torch.tanh(5 * torch.linalg.norm(self.arm_qvel(), axis=1))

@@ -66,22 +66,22 @@ class PushCubeEnv(S2RTabletopEnv):
         self.goal_inner.set_position([goal_xy[0], goal_xy[1], 0.0015])
 
     def evaluate(self):
-        d = torch.linalg.norm(self.cube.pose.p[:, :2] - self.goal_site.p[:, :2], axis=1)
-        placed = (d < self.goal_radius) & (self.cube.pose.p[:, 2] < 1.5 * self.cube_half)
+        d = torch.linalg.norm(self.pose_of(self.cube).p[:, :2] - self.goal_site.p[:, :2], axis=1)
+        placed = (d < self.goal_radius) & (self.pose_of(self.cube).p[:, 2] < 1.5 * self.cube_half)
         return {"success": placed, "is_obj_placed": placed}
 
     def privileged(self, info: dict) -> torch.Tensor:
-        cube, goal, tcp = self.cube.pose, self.goal_site.p, self.agent.tcp_pose.p
+        cube, goal, tcp = self.pose_of(self.cube), self.goal_site.p, self.pose_of(self.agent.tcp).p
         push = torch.tensor(self.push_direction(), dtype=torch.float32)[None]
         return torch.cat([cube.p, cube.q, goal, tcp, cube.p - tcp, goal - cube.p, push], dim=1)
 
     def compute_dense_reward(self, obs, action, info):
         push = torch.tensor(self.push_direction(), dtype=torch.float32)[None]
-        push_pose = self.cube.pose.p - push * (self.cube_half + 0.005)
-        tcp_to_push = torch.linalg.norm(push_pose - self.agent.tcp_pose.p, axis=1)
+        push_pose = self.pose_of(self.cube).p - push * (self.cube_half + 0.005)
+        tcp_to_push = torch.linalg.norm(push_pose - self.pose_of(self.agent.tcp).p, axis=1)
         reward = 1 - torch.tanh(5 * tcp_to_push)
         reached = (tcp_to_push < 0.01).float()
-        obj_to_goal = torch.linalg.norm(self.cube.pose.p[:, :2] - self.goal_site.p[:, :2], axis=1)
+        obj_to_goal = torch.linalg.norm(self.pose_of(self.cube).p[:, :2] - self.goal_site.p[:, :2], axis=1)
         reward = reward + (1 - torch.tanh(5 * obj_to_goal)) * reached
         reward[info["success"]] = self.MAX_REWARD
         return reward

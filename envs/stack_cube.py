@@ -56,7 +56,7 @@ class StackCubeEnv(S2RTabletopEnv):
 
     def evaluate(self):
         h = self.cube_half
-        off = self.cubeA.pose.p - self.cubeB.pose.p
+        off = self.pose_of(self.cubeA).p - self.pose_of(self.cubeB).p
         xy_ok = torch.linalg.norm(off[:, :2], axis=1) <= math.sqrt(2) * h + 0.005
         z_ok = torch.abs(off[:, 2] - 2 * h) <= 0.005
         on = xy_ok & z_ok
@@ -66,19 +66,19 @@ class StackCubeEnv(S2RTabletopEnv):
                 "is_cubeA_static": static, "is_grasped": grasped}
 
     def privileged(self, info: dict) -> torch.Tensor:
-        a, b, tcp = self.cubeA.pose, self.cubeB.pose, self.agent.tcp_pose.p
+        a, b, tcp = self.pose_of(self.cubeA), self.pose_of(self.cubeB), self.pose_of(self.agent.tcp).p
         return torch.cat([a.p, a.q, b.p, b.q, tcp, a.p - tcp, b.p - a.p,
                           info["is_grasped"].float()[:, None]], dim=1)
 
     def compute_dense_reward(self, obs, action, info):
         h = self.cube_half
-        tcp = self.agent.tcp_pose.p
-        reward = 2 * (1 - torch.tanh(5 * torch.linalg.norm(self.cubeA.pose.p - tcp, axis=1)))
+        tcp = self.pose_of(self.agent.tcp).p
+        reward = 2 * (1 - torch.tanh(5 * torch.linalg.norm(self.pose_of(self.cubeA).p - tcp, axis=1)))
         grasped = info["is_grasped"].float()
         reward = reward + 2 * grasped
-        target = self.cubeB.pose.p.clone()
+        target = self.pose_of(self.cubeB).p.clone()
         target[:, 2] += 2 * h
-        place = 1 - torch.tanh(5 * torch.linalg.norm(target - self.cubeA.pose.p, axis=1))
+        place = 1 - torch.tanh(5 * torch.linalg.norm(target - self.pose_of(self.cubeA).p, axis=1))
         reward = reward + 2 * place * grasped
         on = info["is_cubeA_on_cubeB"].float()
         gripper_open = 1.0 - grasped
