@@ -5,7 +5,8 @@ hits every configuration alike; then 2 worker processes against 1.
 
 Configurations (all PickCube, 128x128, --control (default pd_ee_delta_pos), CPU PhysX + lavapipe, random actions,
 resets included):
-  s2r_front      s2r PickCube, Panda, front RGB-D (+ depth noise), L2
+  s2r_front      s2r PickCube, Panda, front RGB-D (+ depth noise), L2 (s2r's default "fast" shader)
+  s2r_front_minimal  the same with SAPIEN's stock "minimal" shader (optional: --configs)
   s2r_stereo     s2r PickCube, Panda, stereo RGB pair, L2
   s2r_multiview  s2r PickCube, Panda, front+side+wrist RGB-D, L2
   s2r_state      s2r PickCube, Panda, no rendering (obs_mode=state_dict): our physics-only rate
@@ -37,6 +38,9 @@ def make(name: str, size: int):
 
     if name.startswith("s2r_"):
         rig = name[4:]
+        if rig == "front_minimal":  # the same rig with SAPIEN's stock minimal shader
+            return make_env("PickCube", "panda", "front", "L2", image_size=(size, size), control_mode=CONTROL,
+                            shader="minimal")
         if rig == "state":
             return make_env("PickCube", "panda", "front", "L2", image_size=(size, size), obs_mode="state_dict",
                             control_mode=CONTROL)
@@ -139,14 +143,15 @@ def main(argv: list[str] | None = None) -> int:
         envs[n] = make(n, args.size)
         envs[n].reset(seed=0)
         run_steps(envs[n], 5, 0)  # warm-up
-        print(f"created {n:14} in {time.perf_counter() - t:5.1f} s", flush=True)
+        print(f"created {n:17} in {time.perf_counter() - t:5.1f} s", flush=True)
     rates: dict[str, list[float]] = {n: [] for n in names}
     cpu: dict[str, list[float]] = {n: [] for n in names}
     for r in range(args.rounds):
         for n in names:
             rates[n].append(args.steps / run_steps(envs[n], args.steps, r, cpu[n]))
         print(f"round {r + 1}: " + ", ".join(f"{n} {rates[n][-1]:.1f}" for n in names), flush=True)
-    rend = {n: render_ms(envs[n], 30) for n in names if n.endswith(("front", "stereo", "multiview", "rgbd"))}
+    rend = {n: render_ms(envs[n], 30) for n in names
+            if n.endswith(("front", "stereo", "multiview", "rgbd", "front_minimal"))}
     for e in envs.values():
         e.close()
     med = {n: statistics.median(v) for n, v in rates.items()}
@@ -154,18 +159,20 @@ def main(argv: list[str] | None = None) -> int:
           f"{CONTROL}, random actions):")
     for n in names:
         ms = 1000 * statistics.median(cpu[n]) / args.steps
-        print(f"  {n:14} {med[n]:8.1f}   (process CPU {ms:6.2f} ms/step, i.e. {1000 / ms:6.1f} steps per CPU-second)")
+        print(f"  {n:17} {med[n]:8.1f}   (process CPU {ms:6.2f} ms/step, i.e. {1000 / ms:6.1f} steps per CPU-second)")
     print("ratios:")
     if "s2r_front" in med:
         for ref in ("stock_rgbd", "stock_state", "s2r_state"):
             if ref in med:
                 print(f"  s2r_front / {ref:12} = {med['s2r_front'] / med[ref]:6.2f}")
-        for other in ("s2r_stereo", "s2r_multiview"):
+        if "s2r_front_minimal" in med:
+            print(f"  s2r_front / s2r_front_minimal = {med['s2r_front'] / med['s2r_front_minimal']:6.2f} (shader)")
+        for other in ("s2r_stereo", "s2r_multiview", "s2r_front_minimal"):
             if other in med and "stock_rgbd" in med:
                 print(f"  {other} / stock_rgbd = {med[other] / med['stock_rgbd']:6.2f}")
     print("camera observation cost per step (ms, median of 30, physics excluded):")
     for n, ms in rend.items():
-        print(f"  {n:14} {ms:7.2f}")
+        print(f"  {n:17} {ms:7.2f}")
     if "s2r_front" in rend and "stock_rgbd" in rend:
         print(f"  stock_rgbd / s2r_front render = {rend['stock_rgbd'] / rend['s2r_front']:.1f}x")
     print(f"load average after the single-process rounds: {' '.join(f'{x:.2f}' for x in os.getloadavg())}")

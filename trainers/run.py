@@ -296,13 +296,10 @@ def stage_ppo(cfg: TrainConfig, run_dir: Path, logger, progress: bool) -> torch.
     ckpt = run_dir / "checkpoints" / "ppo_last.pt"
     if ckpt.is_file():
         logger.rewind("ppo", int(load_torch(ckpt)["frames"]))
-    # The critic reads privileged state, whose layout is per task: fine-tune on the tasks that
-    # share the first task's layout (all of them when their dims agree).
+    # The critic reads privileged state, whose layout is per task: shorter vectors are zero-padded
+    # to the longest, and the instruction embedding (also a critic input) tells the tasks apart.
     dims = [int(ds.episode(0)["obs", "privileged"].shape[-1]) for ds in open_demos(run_dir)]
-    priv = dims[0]
-    tasks = [t for t, d in zip(cfg.env.tasks, dims) if d == priv]
-    if len(tasks) < len(cfg.env.tasks):
-        print(f"[ppo] fine-tuning on {', '.join(tasks)} (privileged layouts differ across tasks)")
+    priv, tasks = max(dims), list(cfg.env.tasks)
     env_cfg = dict(robot=cfg.env.robot, cameras=cfg.env.cameras, image_size=cfg.env.image_size,
                    control_mode=cfg.env.control_mode)
     policy = train_ppo(policy, cfg.ppo, env_cfg, tasks, cfg.env.rand, ckpt, privileged_dim=priv,
