@@ -69,3 +69,27 @@ def test_ppo_smoke_collects_updates_and_checkpoints(tmp_path):
     assert torch.equal(after["encoder.stem.0.weight"], before["encoder.stem.0.weight"])
     assert not torch.equal(after["head.out.weight"], before["head.out.weight"])
     assert all(p.requires_grad for p in pol.parameters())   # unfrozen again for later use
+
+
+def test_ppo_two_tasks_share_one_critic(tmp_path):
+    """--env PickCube --env PushCube: one worker per task; their privileged vectors (different
+    layouts) are zero-padded to the longer one and the critic also reads the instruction."""
+    from s2r.envs import TASKS
+    from s2r.trainers.ppo import PadTo, train_ppo
+
+    dims = {t: sum(d for _, d in TASKS.get(t).PRIVILEGED_LAYOUT) for t in ("PickCube", "PushCube")}
+    assert dims["PickCube"] != dims["PushCube"]
+    priv = max(dims.values())
+    assert PadTo(priv)(torch.ones(3, min(dims.values()))).shape == (3, priv)
+    pol = tiny_policy(privileged_dim=0)
+    cfg = dataclasses.replace(PPOSection(), total_frames=40, frames_per_batch=20, minibatch=10, epochs=1,
+                              workers=2, critic_warmup_batches=1, bc_decay_frames=40, threads=1, target_kl=10.0)
+    logged = []
+    train_ppo(pol, cfg, ENV, ["PickCube", "PushCube"], "L0", tmp_path / "ppo_last.pt", privileged_dim=priv,
+              progress=False, log=lambda f, v: logged.append((f, v)))
+    assert [f for f, _ in logged] == [20, 40] and np.isfinite(logged[-1][1]["loss_critic"])
+    from s2r.io import load_torch
+
+    critic = load_torch(tmp_path / "ppo_last.pt")["critic"]
+    first = next(v for k, v in critic.items() if k.endswith("weight"))
+    assert first.shape[1] == priv + 22 + 384

@@ -4,7 +4,8 @@
   the TorchRL env of the task plus a ``UnaryTransform`` that adds the instruction embedding.
 * Actor: ``ProbabilisticActor`` whose Normal mean is the first action of the policy's predicted
   chunk (env units) and whose std is a learned per-dimension parameter (normalised units).
-* Critic: ``ValueOperator`` on privileged simulator state + proprio (the critic is never deployed).
+* Critic: ``ValueOperator`` on privileged simulator state + proprio + the instruction embedding
+  (never deployed); several tasks share it with their privileged vectors zero-padded to the longest.
 * Loss: ``ClipPPOLoss`` + ``GAE``, plus ``bc_coef * ||mean - mean_imitation||²`` (normalised
   action units) toward the frozen imitation policy, decaying linearly to 0 over ``bc_decay_frames``.
 * Episodes run through success to the time limit (``through_success``, default): the success
@@ -49,10 +50,23 @@ def instruction_table(task: str) -> Tensor:
     return embed_instructions(list(TASKS.get(task).INSTRUCTIONS))
 
 
+class PadTo:
+    """Zero-pads the last dim to ``size`` (picklable, for ``UnaryTransform``): tasks with different
+    privileged layouts then feed one critic."""
+
+    def __init__(self, size: int) -> None:
+        self.size = int(size)
+
+    def __call__(self, x: Tensor) -> Tensor:
+        pad = self.size - x.shape[-1]
+        return torch.nn.functional.pad(x, (0, pad)) if pad > 0 else x
+
+
 def make_ppo_env(task: str, env_kwargs: dict[str, Any], rand: str, lang_table: Tensor,
-                 through_success: bool = True):
-    """One worker's env: the task's TorchRL env + the instruction embedding under ``lang``.
-    ``through_success``: episodes run to the time limit, so holding the goal state is rewarded."""
+                 through_success: bool = True, privileged_dim: int = 0):
+    """One worker's env: the task's TorchRL env + the instruction embedding under ``lang``
+    (+ ``privileged`` zero-padded to ``privileged_dim`` when tasks of different layouts share the
+    critic). ``through_success``: episodes run to the time limit, so holding the goal is rewarded."""
     torch.set_num_threads(1)
     from torchrl.envs.transforms import UnaryTransform
 
@@ -62,8 +76,13 @@ def make_ppo_env(task: str, env_kwargs: dict[str, Any], rand: str, lang_table: T
                            image_size=tuple(env_kwargs["image_size"]),
                            control_mode=env_kwargs["control_mode"],
                            terminate_on_success=not through_success)
-    return env.append_transform(UnaryTransform(in_keys=["instruction_id"], out_keys=["lang"],
-                                               fn=LangLookup(lang_table)))
+    env = env.append_transform(UnaryTransform(in_keys=["instruction_id"], out_keys=["lang"],
+                                              fn=LangLookup(lang_table)))
+    own = int(env.observation_spec["privileged"].shape[-1])
+    if privileged_dim > own:
+        env = env.append_transform(UnaryTransform(in_keys=["privileged"], out_keys=["privileged"],
+                                                  fn=PadTo(privileged_dim)))
+    return env
 
 
 def obs_keys(cameras: list[str], depth: bool) -> list:
@@ -124,10 +143,12 @@ def make_actor(policy: nn.Module, init_log_std: float):
 
 
 def make_critic(in_dim: int, hidden: int = 256):
+    """Value of (privileged state, proprio, instruction embedding): the embedding tells the tasks
+    apart when several share the critic."""
     from torchrl.modules import MLP, ValueOperator
 
     mlp = MLP(in_features=in_dim, out_features=1, num_cells=[hidden, hidden], activation_class=nn.Tanh)
-    return ValueOperator(mlp, in_keys=["privileged", "proprio"])
+    return ValueOperator(mlp, in_keys=["privileged", "proprio", "lang"])
 
 
 def bc_weight(cfg, frames: int) -> float:
@@ -153,7 +174,7 @@ def train_ppo(policy: nn.Module, cfg, env_cfg: dict[str, Any], tasks: list[str],
         for p in policy.encoder.parameters():
             p.requires_grad_(False)
     actor, actor_mean = make_actor(policy, cfg.init_log_std)
-    critic = make_critic(privileged_dim + policy.config.proprio_dim)
+    critic = make_critic(privileged_dim + policy.config.proprio_dim + policy.config.lang_dim)
     loss_mod = ClipPPOLoss(actor, critic, clip_epsilon=cfg.clip, entropy_bonus=cfg.entropy_coef > 0,
                            entropy_coeff=cfg.entropy_coef or None, critic_coeff=1.0,
                            loss_critic_type="smooth_l1", normalize_advantage=True)
@@ -173,7 +194,7 @@ def train_ppo(policy: nn.Module, cfg, env_cfg: dict[str, Any], tasks: list[str],
 
     tables = {t: instruction_table(t) for t in tasks}
     env_fns = [functools.partial(make_ppo_env, tasks[i % len(tasks)], env_cfg, rand, tables[tasks[i % len(tasks)]],
-                                 cfg.through_success) for i in range(cfg.workers)]
+                                 cfg.through_success, privileged_dim) for i in range(cfg.workers)]
     remaining = cfg.total_frames - frames
     from torchrl.weight_update import SharedMemWeightSyncScheme
 
