@@ -58,7 +58,7 @@ class S2RTabletopEnv(BaseEnv):
     def __init__(self, *args, robot: str = "panda", cameras: str = "front", rand: str = "L0",
                  image_size: tuple[int, int] = (128, 128), transfer: Any = None,
                  stereo_baseline: float = 0.06, stereo_depth: str = "none", depth_noise: bool = True,
-                 shader: str = "minimal", **kwargs):
+                 shader: str = "fast", **kwargs):
         self.robot_spec = get_robot(robot)
         self.rig = RIGS.get(cameras)
         self.level = get_level(rand)
