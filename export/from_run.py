@@ -85,7 +85,8 @@ def export_run(run_dir: str | Path, out_dir: str | Path | None = None, checkpoin
     iface = interface(env, obs)
     if own_env:
         env.close()
-    n_exec = n_execute or int(cfg.eval.execute_steps)
+    imitation = str(which).startswith("bc") or (which == "best" and not (run / "checkpoints" / "ppo.pt").is_file())
+    n_exec = n_execute or int(cfg.eval.bc_execute_steps if imitation else cfg.eval.execute_steps)
     out = Path(out_dir) if out_dir else run / "export"
     with torch.no_grad():
         return export_for_env(policy, pcfg, iface, out, n_exec, formats,

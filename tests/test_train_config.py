@@ -34,3 +34,10 @@ def test_bad_overrides_are_user_errors():
         make_config("fast")
     with pytest.raises(S2RError, match="execute_steps"):
         make_config("default", ["eval.execute_steps=99"])
+
+
+def test_imitation_executes_chunks_and_ppo_replans():
+    cfg = make_config("default")
+    assert cfg.eval.bc_execute_steps == 4 and cfg.eval.execute_steps == 1
+    with pytest.raises(S2RError, match="bc_execute_steps"):
+        make_config("default", ["eval.bc_execute_steps=0"])

@@ -90,7 +90,10 @@ class EvalSection:
     episodes: int = 100                  # per level
     seed_offset: int = 1_000_000         # held-out seeds: seed_offset + i, disjoint from demo seeds
     workers: int = 2
-    execute_steps: int = 1               # actions executed per predicted chunk (receding horizon)
+    execute_steps: int = 1               # PPO policy: actions executed per chunk (1 = re-plan every step, as PPO trains it)
+    bc_execute_steps: int = 4            # imitation policy: commit to this many actions of each chunk
+    # (as ACT executes chunks: re-planning every step, the first action at the cube stays "open"
+    # and the arm stalls; 20 L2 seeds: 0 % success at 1, 55 % at 4, 40 % at 8, 45 % at 16)
     videos: int = 3                      # rollout mp4s per evaluated stage (at the training level)
     stages: list[str] = field(default_factory=lambda: ["bc", "ppo"])
 
@@ -141,5 +144,7 @@ def validate(cfg: TrainConfig) -> None:
             raise S2RError(f"eval.stages: unknown stage {s!r}; accepted: bc, ppo.")
     if cfg.ppo.frames_per_batch % cfg.ppo.minibatch:
         raise S2RError("ppo.frames_per_batch must be a multiple of ppo.minibatch.")
-    if cfg.eval.execute_steps < 1 or cfg.eval.execute_steps > int(cfg.policy.get("chunk", 16)):
-        raise S2RError("eval.execute_steps must be between 1 and policy.chunk.")
+    for name in ("execute_steps", "bc_execute_steps"):
+        if not 1 <= getattr(cfg.eval, name) <= int(cfg.policy.get("chunk", 16)):
+            raise S2RError(f"eval.{name} must be between 1 and policy.chunk ({cfg.policy.get('chunk', 16)}), "
+                           f"got {getattr(cfg.eval, name)}.")

@@ -244,7 +244,8 @@ def stage_eval(cfg: TrainConfig, run_dir: Path, stage: str, logger, progress: bo
     out.mkdir(parents=True, exist_ok=True)
     levels = levels or cfg.eval.levels
     episodes = episodes or cfg.eval.episodes
-    execute = min(cfg.eval.execute_steps, policy.config.chunk)
+    steps = cfg.eval.bc_execute_steps if stage == "bc" else cfg.eval.execute_steps
+    execute = min(steps, policy.config.chunk)
     skip = set()
     for task in cfg.env.tasks:
         for lv in levels:

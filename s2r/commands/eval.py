@@ -15,7 +15,8 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="level(s) to evaluate (repeatable; default: the run's eval.levels)")
     p.add_argument("-n", "--episodes", type=int, default=None, help="episodes per level (default 100)")
     p.add_argument("--stage", default="best", choices=["best", "bc", "ppo"], help="which policy")
-    p.add_argument("--execute", type=int, default=None, help="actions executed per predicted chunk")
+    p.add_argument("--execute", type=int, default=None, help="actions executed per predicted chunk (default: the run's eval.bc_execute_steps "
+                   "for the imitation policy, eval.execute_steps for the PPO one)")
     p.add_argument("--no-progress", action="store_true")
     p.set_defaults(func=run)
 
@@ -43,7 +44,7 @@ def run(args: argparse.Namespace) -> int:
         raise S2RError(f"Run {str(run_dir)!r} has no checkpoints/{stage}.pt yet; finish it with "
                        f"`s2r train --resume {run_dir}`.")
     if args.execute is not None:
-        cfg.eval.execute_steps = args.execute
+        cfg.eval.execute_steps = cfg.eval.bc_execute_steps = args.execute
     tag = stage if args.execute is None else f"{stage}-exec{args.execute}"
     logger = MetricsLogger(run_dir)
     try:

@@ -20,7 +20,8 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="which finished policy: best (PPO if it ran, else imitation), bc or ppo")
     p.add_argument("--checkpoint", default=None, help="a specific policy file (overrides --stage)")
     p.add_argument("--n-execute", type=int, default=None,
-                   help="actions of each predicted chunk the module returns (default: the run's eval.execute_steps)")
+                   help="actions of each predicted chunk the module returns (default: the run's "
+                   "eval.bc_execute_steps for an imitation checkpoint, eval.execute_steps for PPO)")
     p.add_argument("--formats", default="torchscript,pt2,onnx",
                    help="comma-separated subset of torchscript,pt2,onnx")
     p.set_defaults(func=run)
