@@ -30,7 +30,7 @@ def _train(args: list[str]) -> subprocess.Popen:
 
 
 def test_kill9_during_imitation_then_resume(tmp_path):
-    ds = make_dataset(tmp_path / "demos", lengths=(9, 8, 7))
+    ds = make_dataset(tmp_path / "demos", lengths=(9, 8, 7), p=22)  # s2r's proprio layout (9 joints)
     sets = SMALL + [f"demos.dir={ds.root}", "demos.episodes=3", "bc.steps=300", "bc.ckpt_every=10"]
     proc = _train(["--env", "PickCube", "--preset", "quick", "--out", str(tmp_path / "runs")]
                   + [x for s in sets for x in ("--set", s)])
