@@ -142,13 +142,19 @@ def make_actor(policy: nn.Module, init_log_std: float):
     return actor, module
 
 
-def make_critic(in_dim: int, hidden: int = 256):
+def make_critic(in_dim: int, hidden: int = 256, with_lang: bool = True):
     """Value of (privileged state, proprio, instruction embedding): the embedding tells the tasks
-    apart when several share the critic."""
+    apart when several share the critic (``with_lang=False``: a checkpoint from before it did)."""
     from torchrl.modules import MLP, ValueOperator
 
     mlp = MLP(in_features=in_dim, out_features=1, num_cells=[hidden, hidden], activation_class=nn.Tanh)
-    return ValueOperator(mlp, in_keys=["privileged", "proprio", "lang"])
+    return ValueOperator(mlp, in_keys=["privileged", "proprio"] + (["lang"] if with_lang else []))
+
+
+def _critic_reads_lang(ckpt: dict, without_lang: int) -> bool:
+    """Whether a saved critic's first layer takes the instruction embedding too."""
+    first = next(v for k, v in ckpt["critic"].items() if k.endswith("weight"))
+    return int(first.shape[1]) != without_lang
 
 
 def bc_weight(cfg, frames: int) -> float:
@@ -174,7 +180,10 @@ def train_ppo(policy: nn.Module, cfg, env_cfg: dict[str, Any], tasks: list[str],
         for p in policy.encoder.parameters():
             p.requires_grad_(False)
     actor, actor_mean = make_actor(policy, cfg.init_log_std)
-    critic = make_critic(privileged_dim + policy.config.proprio_dim + policy.config.lang_dim)
+    ck = load_torch(ckpt_path) if ckpt_path.is_file() else None
+    base_in = privileged_dim + policy.config.proprio_dim
+    with_lang = ck is None or _critic_reads_lang(ck, base_in)
+    critic = make_critic(base_in + (policy.config.lang_dim if with_lang else 0), with_lang=with_lang)
     loss_mod = ClipPPOLoss(actor, critic, clip_epsilon=cfg.clip, entropy_bonus=cfg.entropy_coef > 0,
                            entropy_coeff=cfg.entropy_coef or None, critic_coeff=1.0,
                            loss_critic_type="smooth_l1", normalize_advantage=True)
@@ -183,8 +192,7 @@ def train_ppo(policy: nn.Module, cfg, env_cfg: dict[str, Any], tasks: list[str],
     opt = torch.optim.AdamW([{"params": actor_params, "lr": cfg.lr},
                              {"params": list(critic.parameters()), "lr": cfg.critic_lr}], weight_decay=0.0)
     frames, batches = 0, 0
-    if ckpt_path.is_file():
-        ck = load_torch(ckpt_path)
+    if ck is not None:
         actor.load_state_dict(ck["actor"])
         critic.load_state_dict(ck["critic"])
         opt.load_state_dict(ck["optimizer"])
