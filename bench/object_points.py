@@ -52,9 +52,10 @@ def main() -> None:
         raise SystemExit("this run's policy has no object points (policy.object_points is empty)")
     rand = a.rand or cfg.env.rand
     t0 = time.time()
-    from s2r.envs import TASKS
+    from s2r.envs import TASKS, layout_offset
 
-    layout = TASKS.get(cfg.env.tasks[0]).PRIVILEGED_LAYOUT
+    layout = list(TASKS.get(cfg.env.tasks[0]).PRIVILEGED_LAYOUT)
+    grasp_at = layout_offset(layout, "is_grasped") if "is_grasped" in dict(layout) else None
     ds = held_out(cfg, rand, a.n, a.seed, Path(a.run) / "heldout")  # per run: the scene is that of the run's code
     px, cm, axis, n_frames = 0.0, 0.0, 0.0, 0
     per_frame, grasped = [], []
@@ -69,7 +70,7 @@ def main() -> None:
         px = px + (uv - true_uv).norm(dim=-1).sum(0)             # [N, K]
         cm = cm + (pts - tgt).norm(dim=-1).sum(0) * 100           # [K]
         per_frame.append((pts - tgt).norm(dim=-1) * 100)          # [T, K]
-        grasped.append(b["privileged"][:, -1] > 0.5 if "is_grasped" in dict(layout) else torch.zeros(t, dtype=torch.bool))
+        grasped.append(b["privileged"][:, grasp_at] > 0.5 if grasp_at is not None else torch.zeros(t, dtype=torch.bool))
         axis = axis + (pts - tgt).abs().sum(0) * 100              # [K, 3]
         n_frames += t
     px, cm, axis = px / n_frames, cm / n_frames, axis / n_frames

@@ -73,6 +73,7 @@ class S2RTabletopEnv(BaseEnv):
         # "fast" (s2r's one-pass pack) and "minimal" shade with lights, base colour and a
         # roughness/metallic highlight; "default" (PBR, ~2x slower than minimal): envs/shaders
         self.shader = shader
+        self._packed_depth = "PositionSegmentation" in shader_config(shader).texture_names
         self.depth_noise = StructuredLightNoise() if depth_noise else None
         origin, rot, scale = workspace_frame(self.robot_spec.base_xyz, self.robot_spec.spawn_center_xy,
                                                self.robot_spec.reach)
@@ -405,8 +406,8 @@ class S2RTabletopEnv(BaseEnv):
         return obs
 
     def _sim_depth(self, rc) -> np.ndarray:
-        """Simulator depth in metres: minimal packs int16 millimetres, default float metres."""
-        if self.shader in ("minimal", "fast"):
+        """Simulator depth in metres: minimal / fast pack int16 millimetres, default float metres."""
+        if self._packed_depth:
             return -rc.get_picture("PositionSegmentation")[..., 2].astype(np.float32) / 1000.0
         return -rc.get_picture("Position")[..., 2].astype(np.float32)
 
