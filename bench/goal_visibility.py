@@ -35,6 +35,7 @@ def main() -> int:
     ap.add_argument("--rand", default="L2")
     ap.add_argument("--eye", type=_vec, default=None, help="camera eye in the workspace frame (default: the rig's)")
     ap.add_argument("--target", type=_vec, default=None, help="look-at point in the workspace frame")
+    ap.add_argument("--json", default=None, help="also write the visible share per seed to this file")
     a = ap.parse_args()
     env = make_env("PickCube", a.robot, "stereo", a.rand, depth_noise=False)
     u = env.unwrapped
@@ -68,6 +69,11 @@ def main() -> int:
         visible.append(seen / full if full else 0.0)
     env.close()
     v = np.asarray(visible)
+    if a.json:
+        import json
+
+        with open(a.json, "w") as f:
+            json.dump({str(1_000_000 + i): float(x) for i, x in enumerate(visible)}, f, indent=1)
     cam = next(c for c in u.rig.cameras if c.name == "left")
     print(f"PickCube/{a.robot}/{a.rand}, left camera eye {a.eye or cam.eye} target {a.target or cam.target}, "
           f"{a.n} seeds: goal < 30 % visible at reset in {int((v < 0.3).sum())}/{a.n} episodes "

@@ -38,9 +38,10 @@ def _instruction_lang(text: str) -> torch.Tensor:
 
 @torch.no_grad()
 def run_episode(env, policy, seed: int, execute_steps: int, record: bool = False,
-                lang_fn: Callable[[str], torch.Tensor] = _instruction_lang) -> dict[str, Any]:
+                lang_fn: Callable[[str], torch.Tensor] = _instruction_lang,
+                on_step: Callable[[dict], None] | None = None) -> dict[str, Any]:
     """One episode to the env's time limit (terminations on success are ignored, so
-    success_at_end is the state at the last step)."""
+    success_at_end is the state at the last step). ``on_step`` sees every step's info."""
     from s2r.trainers.batching import obs_to_batch
 
     cfg = policy.config
@@ -59,6 +60,8 @@ def run_episode(env, policy, seed: int, execute_steps: int, record: bool = False
         ret += float(reward)
         success = bool(info["success"])
         success_once |= success
+        if on_step is not None:
+            on_step(info)
         if record:
             frames.append(_frame(obs, cfg.cameras))
         if truncated:
