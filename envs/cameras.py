@@ -104,23 +104,26 @@ def intrinsic_from_fov(fovy_deg: float, width: int, height: int) -> np.ndarray:
 # ------------------------------------------------------------------------------------------ #
 # depth models
 # ------------------------------------------------------------------------------------------ #
-_GAUSS_BLOCK: np.ndarray | None = None
+_NOISE_BLOCKS: dict[str, np.ndarray] = {}
 
 
-def gaussian_block(shape: tuple[int, ...], rng: np.random.Generator) -> np.ndarray:
-    """Standard-normal values for an image-sized draw (read-only view): a slice of one block of
-    2^21 pre-drawn values at an offset drawn from ``rng``. Drawing 16k fresh normals per frame
-    cost 0.34 ms, 40 % of the depth model; neighbouring pixels still get independent values and
-    a seed still fixes the noise (the block comes from a fixed seed)."""
-    global _GAUSS_BLOCK
-    if _GAUSS_BLOCK is None:
-        _GAUSS_BLOCK = np.random.default_rng(0x5EED).standard_normal(1 << 21, dtype=np.float32)
-        _GAUSS_BLOCK.flags.writeable = False
+def noise_block(shape: tuple[int, ...], rng: np.random.Generator, kind: str = "normal") -> np.ndarray:
+    """Standard-normal (``kind="normal"``) or uniform [0, 1) values for an image-sized draw
+    (read-only view): a slice of one block of 2^21 pre-drawn values at an offset drawn from
+    ``rng``. Drawing 16k fresh values per frame cost 0.1-0.34 ms each, most of the depth model;
+    neighbouring pixels still get independent values and a seed still fixes the noise (each
+    block comes from a fixed seed)."""
+    block = _NOISE_BLOCKS.get(kind)
+    if block is None:
+        gen = np.random.default_rng({"normal": 0x5EED, "uniform": 0x5EEE}[kind])
+        block = gen.standard_normal(1 << 21, dtype=np.float32) if kind == "normal" else gen.random(1 << 21, dtype=np.float32)
+        block.flags.writeable = False
+        _NOISE_BLOCKS[kind] = block
     n = int(np.prod(shape))
-    if n > _GAUSS_BLOCK.size:
-        return rng.standard_normal(shape, dtype=np.float32)
-    off = int(rng.integers(0, _GAUSS_BLOCK.size - n + 1))
-    return _GAUSS_BLOCK[off:off + n].reshape(shape)
+    if n > block.size:
+        return rng.standard_normal(shape, dtype=np.float32) if kind == "normal" else rng.random(shape, dtype=np.float32)
+    off = int(rng.integers(0, block.size - n + 1))
+    return block[off:off + n].reshape(shape)
 
 
 @dataclass(frozen=True)
@@ -147,8 +150,8 @@ class StructuredLightNoise:
         """``depth`` [H, W] metres (0 = no return) -> noisy depth [H, W] float32."""
         import cv2
 
-        # float32 throughout and in place (same values and the same two draws from ``rng`` as
-        # the plain expression form; ~20 % cheaper per frame)
+        # float32 throughout and in place (~20 % cheaper per frame than the plain expression
+        # form); the two image-sized draws are slices of pre-drawn blocks (noise_block)
         z = np.asarray(depth, dtype=np.float32)
         valid = (z > self.min_depth) & (z < self.max_depth)
         scale = z.shape[1] / 128.0
@@ -156,7 +159,7 @@ class StructuredLightNoise:
         disp = np.maximum(z, np.float32(1e-6))
         np.divide(np.float32(fb), disp, out=disp)
         disp *= valid  # 0 where invalid
-        disp += gaussian_block(z.shape, rng) * np.float32(self.disparity_sigma * scale)
+        disp += noise_block(z.shape, rng) * np.float32(self.disparity_sigma * scale)
         disp /= self.subpixel  # quantise to the matcher's sub-pixel step
         np.round(disp, out=disp)
         disp *= self.subpixel
@@ -169,7 +172,7 @@ class StructuredLightNoise:
         k3 = np.ones((3, 3), np.uint8)
         jump = cv2.dilate(z, k3)
         jump -= cv2.erode(z, k3)
-        u = rng.random(z.shape, dtype=np.float32)  # one draw serves dropout and holes
+        u = noise_block(z.shape, rng, "uniform")  # one draw serves dropout and holes
         drop = jump > self.edge_threshold
         drop &= u < self.edge_dropout
         np.putmask(out, drop, 0.0)

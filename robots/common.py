@@ -22,6 +22,7 @@ from typing import ClassVar, Sequence
 import numpy as np
 import sapien
 import torch
+from scipy.linalg import lapack
 
 from mani_skill.agents.base_agent import BaseAgent, Keyframe
 from mani_skill.agents.controllers import (
@@ -75,12 +76,20 @@ def _pose_error(target: sapien.Pose, cur: sapien.Pose) -> np.ndarray:
 _EYE6 = np.eye(6)
 
 
+def _damped_solve(A: np.ndarray, e: np.ndarray) -> np.ndarray:
+    """x with A x = e for the symmetric positive definite damped 6x6 system: LAPACK's Cholesky
+    solver (posv) directly, ~3 us against ~20 us for ``np.linalg.solve``'s generic gufunc path,
+    which the IK calls several times per control step; falls back to it if A is not SPD."""
+    _c, x, info = lapack.dposv(A, e)
+    return x if info == 0 else np.linalg.solve(A, e)
+
+
 def _limited_step(J: np.ndarray, e: np.ndarray, lam: float, qa: np.ndarray, lo: np.ndarray,
                   hi: np.ndarray, max_step: float) -> np.ndarray:
     """Damped least-squares step on the active joints; a joint resting on a limit that the step
     would push further out is held (its column dropped) and the step re-solved for the others,
     so they take over its share instead of the clipped step losing it."""
-    dq = J.T @ np.linalg.solve(J @ J.T + lam * _EYE6, e)
+    dq = J.T @ _damped_solve(J @ J.T + lam * _EYE6, e)
     at_lo, at_hi = qa <= lo + 1e-9, qa >= hi - 1e-9
     if at_lo.any() or at_hi.any():
         blocked = (at_lo & (dq < 0.0)) | (at_hi & (dq > 0.0))
@@ -88,7 +97,7 @@ def _limited_step(J: np.ndarray, e: np.ndarray, lam: float, qa: np.ndarray, lo: 
             free = ~blocked
             Jf = J[:, free]
             dq = np.zeros_like(dq)
-            dq[free] = Jf.T @ np.linalg.solve(Jf @ Jf.T + lam * _EYE6, e)
+            dq[free] = Jf.T @ _damped_solve(Jf @ Jf.T + lam * _EYE6, e)
     s = float(abs(dq).max())
     if s > max_step:
         dq *= max_step / s

@@ -98,7 +98,8 @@ void main() {
 
   vec3 color = materialBuffer.emission.rgb + sceneBuffer.ambientLight.rgb * albedo.rgb;
   for (int i = 0; i < NUM_DIRECTIONAL_LIGHTS; ++i) {
-    vec3 l = -normalize(mat3(cameraBuffer.viewMatrix) * sceneBuffer.directionalLights[i].direction.xyz);
+    // SAPIEN's light directions are unit vectors and the view matrix is rigid: no normalize
+    vec3 l = -(mat3(cameraBuffer.viewMatrix) * sceneBuffer.directionalLights[i].direction.xyz);
     float nl = dot(n, l);
     if (nl <= 0.0) {
       continue;
@@ -108,7 +109,9 @@ void main() {
     float dd = nh * nh * (alpha2 - 1.0) + 1.0;
     float d = alpha2 / (3.14159265 * dd * dd);
     float g = (nl / (nl * (1.0 - k) + k)) * (nv / (nv * (1.0 - k) + k));
-    vec3 f = f0 + (1.0 - f0) * pow(1.0 - max(dot(v, h), 0.0), 5.0);
+    float m = 1.0 - max(dot(v, h), 0.0);  // Schlick's (1 - v.h)^5 as products: pow is exp2(log2) here
+    float m2 = m * m;
+    vec3 f = f0 + (1.0 - f0) * (m2 * m2 * m);
     vec3 spec = d * g * f / (4.0 * nl * nv);
     color += sceneBuffer.directionalLights[i].emission.rgb * nl * (diffuseColor / 3.14159265 + spec);
   }
