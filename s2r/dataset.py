@@ -122,7 +122,7 @@ class DemoDataset:
                 if k == "scene":
                     raise S2RError(
                         f"Dataset {str(self.root)!r} was recorded with an older scene (task, base env, "
-                        f"camera or randomisation code; fingerprint {self.meta[k]}, now {meta[k]}), so its "
+                        f"camera, randomisation or shader code, or robot meshes; fingerprint {self.meta[k]}, now {meta[k]}), so its "
                         "frames no longer match what the env renders. Record into another --out folder, "
                         "or delete this one to re-record."
                     )

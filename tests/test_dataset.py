@@ -121,6 +121,7 @@ def test_dataset_from_an_older_scene_is_refused(tmp_path):
 
     meta = dataset_meta(DemoConfig(task="PickCube"), 4)
     assert meta["scene"] == scene_fingerprint("PickCube") != scene_fingerprint("PushCube")
+    assert scene_fingerprint("PickCube", "piper") != meta["scene"]  # the robot's meshes draw too
     DemoDataset.create(tmp_path / "d", {**meta, "scene": "000000000000"})
     with pytest.raises(S2RError, match="older scene"):
         DemoDataset.open_or_create(tmp_path / "d", meta)

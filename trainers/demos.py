@@ -39,11 +39,11 @@ class DemoConfig:
     env_kwargs: dict[str, Any] = field(default_factory=dict)
 
 
-def scene_fingerprint(task: str) -> str:
-    """Short hash of the code that builds the task's scene (its module, the shared base env, the
-    camera rigs and their placement, the randomisation tables, s2r's shader): a camera moved, a marker resized
-    or a range changed means recorded frames no longer match what the env renders, so such a
-    dataset is refused, not reused."""
+def scene_fingerprint(task: str, robot: str = "panda") -> str:
+    """Short hash of what draws the task's frames (its module, the shared base env, the camera
+    rigs and their placement, the randomisation tables, s2r's shader, the robot's URDF and
+    meshes): a camera moved, a marker resized, a range changed or a robot re-meshed means
+    recorded frames no longer match what the env renders, so such a dataset is refused, not reused."""
     import hashlib
     import inspect
 
@@ -51,11 +51,15 @@ def scene_fingerprint(task: str) -> str:
     from s2r.envs import TASKS, base, cameras
 
     from s2r.envs.shaders import FAST_DIR
+    from s2r.robots import get_robot
 
     h = hashlib.sha1()
     for mod in (inspect.getmodule(TASKS.get(task)), base, cameras, levels):
         h.update(inspect.getsource(mod).encode())
     for src in sorted(FAST_DIR.iterdir()):  # the shader that draws the frames
+        h.update(src.read_bytes())
+    urdf = Path(get_robot(robot).urdf_path)
+    for src in [urdf, *sorted(p for p in (urdf.parent / "meshes").rglob("*") if p.is_file())]:
         h.update(src.read_bytes())
     return h.hexdigest()[:12]
 
@@ -63,7 +67,7 @@ def scene_fingerprint(task: str) -> str:
 def dataset_meta(cfg: DemoConfig, action_dim: int) -> dict[str, Any]:
     return dict(task=cfg.task, robot=cfg.robot, cameras=cfg.cameras, rand=cfg.rand,
                 control_mode=cfg.control_mode, image_size=list(cfg.image_size), action_dim=action_dim,
-                scene=scene_fingerprint(cfg.task), hold_steps=int(cfg.hold_steps))
+                scene=scene_fingerprint(cfg.task, cfg.robot), hold_steps=int(cfg.hold_steps))
 
 
 # ---------------------------------------------------------------------------- one episode
