@@ -194,6 +194,21 @@ def test_structured_light_noise_grows_with_depth_and_drops_edges():
     assert np.all(far == 0)
 
 
+def test_noise_blocks_are_seeded_and_distributed_as_drawn():
+    from s2r.envs.cameras import noise_block
+
+    a = noise_block((128, 128), np.random.default_rng(7))
+    assert np.array_equal(a, noise_block((128, 128), np.random.default_rng(7)))   # a seed fixes it
+    assert not np.array_equal(a, noise_block((128, 128), np.random.default_rng(8)))
+    assert abs(float(a.mean())) < 0.05 and abs(float(a.std()) - 1.0) < 0.05
+    u = noise_block((128, 128), np.random.default_rng(7), "uniform")
+    assert u.min() >= 0.0 and u.max() < 1.0 and abs(float(u.mean()) - 0.5) < 0.02
+    assert abs(float(np.corrcoef(a.ravel(), u.ravel())[0, 1])) < 0.05          # independent blocks
+    assert not a.flags.writeable  # a shared block: callers must not write into it
+    big = noise_block((2048, 2048), np.random.default_rng(0))                  # larger than a block
+    assert big.shape == (2048, 2048) and abs(float(big.std()) - 1.0) < 0.01
+
+
 def test_sgbm_recovers_a_synthetic_shift():
     from s2r.envs.cameras import sgbm_depth
 
