@@ -41,3 +41,19 @@ def test_imitation_executes_chunks_and_ppo_replans():
     assert cfg.eval.bc_execute_steps == 4 and cfg.eval.execute_steps == 1
     with pytest.raises(S2RError, match="bc_execute_steps"):
         make_config("default", ["eval.bc_execute_steps=0"])
+
+
+def test_shared_demo_folder_is_named_by_what_the_frames_depend_on(tmp_path):
+    """After an upgrade that changes what the env renders, `s2r train` records fresh demos into a
+    new folder instead of failing on (or silently reusing) the old ones."""
+    from s2r.trainers.demos import scene_fingerprint
+    from s2r.trainers.run import demo_dir
+
+    cfg = make_config()
+    d = demo_dir(cfg, "PickCube", tmp_path)
+    assert d.parent == tmp_path / "demos"
+    assert d.name.endswith(f"-hold{cfg.demos.hold_steps}-scene{scene_fingerprint('PickCube', 'panda')}")
+    other = make_config(robot="piper")
+    assert demo_dir(other, "PickCube", tmp_path) != d
+    explicit = make_config(overrides=[f"demos.dir={tmp_path / 'mine'}"])
+    assert demo_dir(explicit, "PickCube", tmp_path) == tmp_path / "mine"

@@ -107,14 +107,20 @@ def load_policy(run_dir: str | os.PathLike, stage: str = "best") -> tuple[torch.
 
 # ---------------------------------------------------------------------------- stages
 def demo_dir(cfg: TrainConfig, task: str, runs_root: Path) -> Path:
+    """``demos.dir`` if set, else a shared folder named by everything the frames depend on,
+    including the scene fingerprint: after an s2r upgrade that changes what the env renders, the
+    next run records fresh demos beside the old ones (which older runs still point to)."""
+    from s2r.trainers.demos import scene_fingerprint
+
     if cfg.demos.dir:
         base = Path(cfg.demos.dir)
         return base if len(cfg.env.tasks) == 1 else base / task
     h, w = cfg.env.image_size
     noise = f"-noise{cfg.demos.noise:g}" if cfg.demos.noise > 0 else ""
     hold = f"-hold{cfg.demos.hold_steps}" if cfg.demos.hold_steps > 0 else ""
+    scene = scene_fingerprint(task, cfg.env.robot)
     return runs_root / "demos" / (f"{task}-{cfg.env.robot}-{cfg.env.cameras}-{cfg.env.rand}-{h}x{w}-"
-                                  f"{cfg.env.control_mode}{noise}{hold}")
+                                  f"{cfg.env.control_mode}{noise}{hold}-scene{scene}")
 
 
 def stage_demos(cfg: TrainConfig, run_dir: Path, progress: bool) -> list[str]:
