@@ -1,5 +1,5 @@
 """Where a trained PickCube policy fails: each held-out episode is sorted into the first stage it
-never reached (grasp, bring to goal, hold still), with the goal's visibility at reset beside it.
+never reached (grasp, bring to goal, hold still), with the cube-goal offset at its closest approach.
 
     python bench/failure_modes.py runs/<run> [-n 100] [--rand L2] [--stage best] [--execute N]
 
@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import argparse
 from collections import Counter
-from pathlib import Path
 
 import numpy as np
 import torch
@@ -34,7 +33,7 @@ def _cm(v: np.ndarray) -> str:
 def main() -> int:
     from s2r.envs import make_env
     from s2r.trainers.evaluate import eval_seeds, run_episode
-    from s2r.trainers.run import load_policy
+    from s2r.trainers.run import finished_stage, load_policy
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("run")
@@ -45,8 +44,7 @@ def main() -> int:
     a = ap.parse_args()
     torch.set_num_threads(1)
     policy, cfg = load_policy(a.run, a.stage)
-    is_bc = a.stage == "bc" or (a.stage == "best" and not Path(a.run, "checkpoints", "ppo.pt").is_file())
-    execute = a.execute or (cfg.eval.bc_execute_steps if is_bc else cfg.eval.execute_steps)
+    execute = a.execute or cfg.eval.execute_for(finished_stage(a.run, a.stage))
     env = make_env(cfg.env.tasks[0], cfg.env.robot, cfg.env.cameras, a.rand,
                    image_size=tuple(cfg.env.image_size), control_mode=cfg.env.control_mode)
     u = env.unwrapped

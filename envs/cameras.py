@@ -105,6 +105,10 @@ def intrinsic_from_fov(fovy_deg: float, width: int, height: int) -> np.ndarray:
 # depth models
 # ------------------------------------------------------------------------------------------ #
 _NOISE_BLOCKS: dict[str, np.ndarray] = {}
+_NOISE_DRAWS = {  # kind -> (block seed, draw)
+    "normal": (0x5EED, lambda g, shape: g.standard_normal(shape, dtype=np.float32)),
+    "uniform": (0x5EEE, lambda g, shape: g.random(shape, dtype=np.float32)),
+}
 
 
 def noise_block(shape: tuple[int, ...], rng: np.random.Generator, kind: str = "normal") -> np.ndarray:
@@ -113,15 +117,14 @@ def noise_block(shape: tuple[int, ...], rng: np.random.Generator, kind: str = "n
     ``rng``. Drawing 16k fresh values per frame cost 0.1-0.34 ms each, most of the depth model;
     neighbouring pixels still get independent values and a seed still fixes the noise (each
     block comes from a fixed seed)."""
+    seed, draw = _NOISE_DRAWS[kind]
     block = _NOISE_BLOCKS.get(kind)
     if block is None:
-        gen = np.random.default_rng({"normal": 0x5EED, "uniform": 0x5EEE}[kind])
-        block = gen.standard_normal(1 << 21, dtype=np.float32) if kind == "normal" else gen.random(1 << 21, dtype=np.float32)
+        block = _NOISE_BLOCKS[kind] = draw(np.random.default_rng(seed), 1 << 21)
         block.flags.writeable = False
-        _NOISE_BLOCKS[kind] = block
     n = int(np.prod(shape))
     if n > block.size:
-        return rng.standard_normal(shape, dtype=np.float32) if kind == "normal" else rng.random(shape, dtype=np.float32)
+        return draw(rng, shape)
     off = int(rng.integers(0, block.size - n + 1))
     return block[off:off + n].reshape(shape)
 

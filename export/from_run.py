@@ -71,6 +71,7 @@ def export_run(run_dir: str | Path, out_dir: str | Path | None = None, checkpoin
     the run's env (``env`` may be passed in to reuse one)."""
     from s2r.config import to_dict
     from s2r.export.record import interface
+    from s2r.trainers.run import finished_stage
 
     run = Path(run_dir)
     policy, cfg, which = load_run_policy(run, stage, checkpoint)
@@ -85,8 +86,9 @@ def export_run(run_dir: str | Path, out_dir: str | Path | None = None, checkpoin
     iface = interface(env, obs)
     if own_env:
         env.close()
-    imitation = str(which).startswith("bc") or (which == "best" and not (run / "checkpoints" / "ppo.pt").is_file())
-    n_exec = n_execute or int(cfg.eval.bc_execute_steps if imitation else cfg.eval.execute_steps)
+    # a policy file named bc*.pt is an imitation checkpoint; a stage name resolves as the run's
+    trained = ("bc" if Path(which).name.startswith("bc") else "ppo") if checkpoint else finished_stage(run, which)
+    n_exec = n_execute or int(cfg.eval.execute_for(trained))
     out = Path(out_dir) if out_dir else run / "export"
     with torch.no_grad():
         return export_for_env(policy, pcfg, iface, out, n_exec, formats,

@@ -97,6 +97,10 @@ class EvalSection:
     videos: int = 3                      # rollout mp4s per evaluated stage (at the training level)
     stages: list[str] = field(default_factory=lambda: ["bc", "ppo"])
 
+    def execute_for(self, stage: str) -> int:
+        """Actions executed per chunk by a checkpoint of ``stage`` ("bc" or "ppo")."""
+        return self.bc_execute_steps if stage == "bc" else self.execute_steps
+
 
 @dataclass
 class TrainConfig:

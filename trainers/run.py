@@ -87,22 +87,27 @@ def load_policy_file(path: Path) -> tuple[torch.nn.Module, str]:
     return policy.eval(), ck["policy_name"]
 
 
-def load_policy(run_dir: str | os.PathLike, stage: str = "best") -> tuple[torch.nn.Module, TrainConfig]:
-    """The run's policy (``best``: after PPO if it ran, else after imitation) and its config."""
+def finished_stage(run_dir: str | os.PathLike, stage: str = "best") -> str:
+    """The finished checkpoint ``stage`` names: "bc" or "ppo" (``best``: PPO if it ran, else imitation)."""
     run_dir = Path(run_dir)
-    cfg = load_run_config(run_dir)
-    ck = run_dir / "checkpoints"
     order = {"best": ["ppo", "bc"], "ppo": ["ppo"], "bc": ["bc"]}
     if stage not in order:
         from s2r.errors import unknown_name
 
         raise unknown_name("stage", stage, order)
     for s in order[stage]:
-        if (ck / f"{s}.pt").is_file():
-            return load_policy_file(ck / f"{s}.pt")[0], cfg
+        if (run_dir / "checkpoints" / f"{s}.pt").is_file():
+            return s
     raise S2RError(f"Run {str(run_dir)!r} has no finished {stage} policy yet (checkpoints/"
                    f"{'ppo.pt or bc.pt' if stage == 'best' else stage + '.pt'} missing); "
                    f"resume it with `s2r train --resume {run_dir}`.")
+
+
+def load_policy(run_dir: str | os.PathLike, stage: str = "best") -> tuple[torch.nn.Module, TrainConfig]:
+    """The run's policy (``best``: after PPO if it ran, else after imitation) and its config."""
+    run_dir = Path(run_dir)
+    cfg = load_run_config(run_dir)
+    return load_policy_file(run_dir / "checkpoints" / f"{finished_stage(run_dir, stage)}.pt")[0], cfg
 
 
 # ---------------------------------------------------------------------------- stages
@@ -250,8 +255,7 @@ def stage_eval(cfg: TrainConfig, run_dir: Path, stage: str, logger, progress: bo
     out.mkdir(parents=True, exist_ok=True)
     levels = levels or cfg.eval.levels
     episodes = episodes or cfg.eval.episodes
-    steps = cfg.eval.bc_execute_steps if stage == "bc" else cfg.eval.execute_steps
-    execute = min(steps, policy.config.chunk)
+    execute = min(cfg.eval.execute_for(stage), policy.config.chunk)
     skip = set()
     for task in cfg.env.tasks:
         for lv in levels:

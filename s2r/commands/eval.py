@@ -26,7 +26,7 @@ def run(args: argparse.Namespace) -> int:
 
     from s2r.errors import S2RError
     from s2r.trainers.metrics import MetricsLogger
-    from s2r.trainers.run import load_run_config, stage_eval
+    from s2r.trainers.run import finished_stage, load_run_config, stage_eval
 
     run_dir = Path(args.run)
     cfg = load_run_config(run_dir)
@@ -37,12 +37,7 @@ def run(args: argparse.Namespace) -> int:
             LEVELS.get(lv)
     if args.episodes is not None and args.episodes < 1:
         raise S2RError("-n must be at least 1.")
-    stage = args.stage
-    if stage == "best":
-        stage = "ppo" if (run_dir / "checkpoints" / "ppo.pt").is_file() else "bc"
-    if not (run_dir / "checkpoints" / f"{stage}.pt").is_file():
-        raise S2RError(f"Run {str(run_dir)!r} has no checkpoints/{stage}.pt yet; finish it with "
-                       f"`s2r train --resume {run_dir}`.")
+    stage = finished_stage(run_dir, args.stage)
     if args.execute is not None:
         cfg.eval.execute_steps = cfg.eval.bc_execute_steps = args.execute
     tag = stage if args.execute is None else f"{stage}-exec{args.execute}"
