@@ -160,11 +160,14 @@ def main(argv: list[str] | None = None) -> int:
     for n in names:
         ms = 1000 * statistics.median(cpu[n]) / args.steps
         print(f"  {n:17} {med[n]:8.1f}   (process CPU {ms:6.2f} ms/step, i.e. {1000 / ms:6.1f} steps per CPU-second)")
-    print("ratios:")
+    print("ratios (of the medians; in brackets the same ratio within each round, min-max, which a host"
+          " that speeds up or slows down between rounds moves less):")
     if "s2r_front" in med:
         for ref in ("stock_rgbd", "stock_state", "s2r_state"):
             if ref in med:
-                print(f"  s2r_front / {ref:12} = {med['s2r_front'] / med[ref]:6.2f}")
+                paired = [a / b for a, b in zip(rates["s2r_front"], rates[ref])]
+                print(f"  s2r_front / {ref:12} = {med['s2r_front'] / med[ref]:6.2f}   "
+                      f"[per round {min(paired):.2f}-{max(paired):.2f}]")
         if "s2r_front_minimal" in med:
             print(f"  s2r_front / s2r_front_minimal = {med['s2r_front'] / med['s2r_front_minimal']:6.2f} (shader)")
         for other in ("s2r_stereo", "s2r_multiview", "s2r_front_minimal"):
