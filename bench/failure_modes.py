@@ -1,5 +1,7 @@
 """Where a trained PickCube policy fails: each held-out episode is sorted into the first stage it
-never reached (grasp, bring to goal, hold still), with the cube-goal offset at its closest approach.
+never reached (grasp, bring to goal, hold still), with the cube-goal offset at its closest approach
+and, for a policy with object points, how far its own cube / goal estimates were from the truth
+(mean |error| per axis over the episode's steps): perception failures against control failures.
 
     python bench/failure_modes.py runs/<run> [-n 100] [--rand L2] [--stage best] [--execute N]
 
@@ -26,12 +28,30 @@ def classify(trace: list[dict]) -> str:
     return "at the goal, never static"
 
 
+def track_point_errors(policy, env) -> list[np.ndarray]:
+    """Wraps ``policy.act_chunk`` so that each call appends |estimate - truth| [K, 3] in cm of the
+    policy's object points (empty, and nothing wrapped, for a policy without them)."""
+    errs: list[np.ndarray] = []
+    if getattr(policy, "n_pts", 0) == 0:
+        return errs
+    act, u = policy.act_chunk, env.unwrapped
+
+    def act_chunk(batch):
+        pts, _ = policy.object_points(batch)
+        truth = u.privileged(u.evaluate()).float()[:, policy.point_index].view(-1, policy.n_pts, 3)
+        errs.append(100 * (pts - truth)[0].abs().numpy())
+        return act(batch)
+
+    policy.act_chunk = act_chunk
+    return errs
+
+
 def _cm(v: np.ndarray) -> str:
     return "(" + ", ".join(f"{x:+.1f}" for x in v) + ")"
 
 
 def main() -> int:
-    from s2r.envs import make_env
+    from s2r.envs import TASKS, layout_field_at, make_env
     from s2r.trainers.evaluate import eval_seeds, run_episode
     from s2r.trainers.run import finished_stage, load_policy
 
@@ -48,7 +68,11 @@ def main() -> int:
     env = make_env(cfg.env.tasks[0], cfg.env.robot, cfg.env.cameras, a.rand,
                    image_size=tuple(cfg.env.image_size), control_mode=cfg.env.control_mode)
     u = env.unwrapped
+    point_errs = track_point_errors(policy, env)
+    layout = list(TASKS.get(cfg.env.tasks[0]).PRIVILEGED_LAYOUT)
+    names = [layout_field_at(layout, o).removesuffix("_pos") for o in policy.config.object_points]
     kinds: Counter[str] = Counter()
+    est: dict[str, list[np.ndarray]] = {}  # per episode: mean |estimate - truth| [K, 3] cm
     gaps: dict[str, list[float]] = {}
     vecs: dict[str, list[np.ndarray]] = {}  # goal - cube at the closest approach (world frame)
     for seed in eval_seeds(a.n, cfg.eval.seed_offset):
@@ -59,8 +83,11 @@ def main() -> int:
             trace.append({**{k: bool(info[k]) for k in ("success", "is_grasped", "is_obj_placed")},
                           "cube_to_goal": float(torch.linalg.norm(v)), "vec": v.numpy().copy()})
 
+        point_errs.clear()
         run_episode(env, policy, seed, execute, on_step=on_step)
         kind = classify(trace)
+        if point_errs:
+            est.setdefault(kind, []).append(np.mean(point_errs, axis=0))
         kinds[kind] += 1
         closest = min(trace, key=lambda t: t["cube_to_goal"])
         gaps.setdefault(kind, []).append(closest["cube_to_goal"])
@@ -71,6 +98,10 @@ def main() -> int:
         v = 100 * np.asarray(vecs[kind])
         print(f"  {kind:28s} {n:4d}   closest cube-goal distance median {100 * np.median(gaps[kind]):.1f} cm; "
               f"goal - cube there, mean (x, y, z) {_cm(v.mean(0))} cm, mean |.| {_cm(np.abs(v).mean(0))} cm")
+        if kind in est:
+            e = np.mean(est[kind], axis=0)
+            print(" " * 36 + "policy's estimate |error| (x, y, z) over the episode: "
+                  + "; ".join(f"{nm} {_cm(e[k])} cm" for k, nm in enumerate(names)))
     return 0
 
 

@@ -30,13 +30,10 @@ def held_out(cfg, rand: str, n: int, seed: int, root: Path):
 
 
 def object_names(task: str, offsets: list[int]) -> list[str]:
-    from s2r.envs import TASKS
+    from s2r.envs import TASKS, layout_field_at
 
-    out, off = {}, 0
-    for name, dim in TASKS.get(task).PRIVILEGED_LAYOUT:
-        out[off] = name.removesuffix("_pos")
-        off += dim
-    return [out.get(o, str(o)) for o in offsets]
+    layout = list(TASKS.get(task).PRIVILEGED_LAYOUT)
+    return [layout_field_at(layout, o).removesuffix("_pos") for o in offsets]
 
 
 def main() -> None:

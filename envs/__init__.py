@@ -54,6 +54,16 @@ def layout_offset(layout: list[tuple[str, int]], name: str) -> int:
     raise KeyError(f"{name!r} is not in the layout {[f for f, _ in layout]}")
 
 
+def layout_field_at(layout: list[tuple[str, int]], offset: int) -> str:
+    """Name of the field whose first value sits at ``offset`` (``"cube_pos"`` at 0 for PickCube)."""
+    off = 0
+    for field, size in layout:
+        if off == offset:
+            return field
+        off += size
+    raise KeyError(f"no field of the layout {[f for f, _ in layout]} starts at offset {offset}")
+
+
 def instructions(task: str) -> tuple[str, ...]:
     """The task's instruction paraphrases; ``obs["instruction_id"]`` indexes this tuple."""
     return TASKS.get(task).INSTRUCTIONS

@@ -415,3 +415,15 @@ def test_proprio_follows_the_published_layout(robot):
         np.testing.assert_allclose(p[t:t + 3], tcp_in_base(env)[:3, 3], atol=1e-4)
     finally:
         env.close()
+
+
+def test_layout_field_at_inverts_layout_offset():
+    """Bench tables name a policy's object points by the privileged field at each offset."""
+    from s2r.envs import TASKS, layout_field_at, layout_offset
+
+    layout = list(TASKS.get("PickCube").PRIVILEGED_LAYOUT)
+    for field, _ in layout:
+        assert layout_field_at(layout, layout_offset(layout, field)) == field
+    assert layout_field_at(layout, 7) == "goal_pos"
+    with pytest.raises(KeyError, match="offset 8"):
+        layout_field_at(layout, 8)  # inside goal_pos, not where a field starts
