@@ -44,23 +44,27 @@ def proprio_layout_for(proprio_dim: int) -> list[tuple[str, int]]:
     return proprio_layout(n)
 
 
-def layout_offset(layout: list[tuple[str, int]], name: str) -> int:
-    """Index of field ``name``'s first value in a flat vector with ``layout``."""
+def _field_offsets(layout: list[tuple[str, int]]):
+    """(field, index of its first value) for each field of a flat vector with ``layout``."""
     off = 0
     for field, size in layout:
+        yield field, off
+        off += size
+
+
+def layout_offset(layout: list[tuple[str, int]], name: str) -> int:
+    """Index of field ``name``'s first value in a flat vector with ``layout``."""
+    for field, off in _field_offsets(layout):
         if field == name:
             return off
-        off += size
     raise KeyError(f"{name!r} is not in the layout {[f for f, _ in layout]}")
 
 
 def layout_field_at(layout: list[tuple[str, int]], offset: int) -> str:
     """Name of the field whose first value sits at ``offset`` (``"cube_pos"`` at 0 for PickCube)."""
-    off = 0
-    for field, size in layout:
+    for field, off in _field_offsets(layout):
         if off == offset:
             return field
-        off += size
     raise KeyError(f"no field of the layout {[f for f, _ in layout]} starts at offset {offset}")
 
 
