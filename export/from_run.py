@@ -50,8 +50,9 @@ def export_for_env(policy: nn.Module, policy_cfg: dict[str, Any], iface: dict[st
 
 
 def load_run_policy(run: Path, stage: str = "best", checkpoint: str | None = None):
-    """(policy in eval mode, TrainConfig, checkpoint name) via the trainers' run API."""
-    from s2r.trainers.run import load_policy, load_policy_file, load_run_config
+    """(policy in eval mode, TrainConfig, checkpoint name, trained stage "bc" or "ppo") via the
+    trainers' run API; a policy file named bc*.pt is an imitation checkpoint."""
+    from s2r.trainers.run import finished_stage, load_policy_file, load_run_config
 
     if checkpoint:
         path = Path(checkpoint)
@@ -59,9 +60,10 @@ def load_run_policy(run: Path, stage: str = "best", checkpoint: str | None = Non
             path = run / "checkpoints" / checkpoint
         if not path.is_file():
             raise S2RError(f"Checkpoint {checkpoint!r} not found (looked in {str(run / 'checkpoints')!r}).")
-        return load_policy_file(path)[0], load_run_config(run), path.name
-    policy, cfg = load_policy(run, stage)
-    return policy, cfg, stage
+        trained = "bc" if path.name.startswith("bc") else "ppo"
+        return load_policy_file(path)[0], load_run_config(run), path.name, trained
+    trained = finished_stage(run, stage)
+    return load_policy_file(run / "checkpoints" / f"{trained}.pt")[0], load_run_config(run), stage, trained
 
 
 def export_run(run_dir: str | Path, out_dir: str | Path | None = None, checkpoint: str | None = None,
@@ -71,10 +73,9 @@ def export_run(run_dir: str | Path, out_dir: str | Path | None = None, checkpoin
     the run's env (``env`` may be passed in to reuse one)."""
     from s2r.config import to_dict
     from s2r.export.record import interface
-    from s2r.trainers.run import finished_stage
 
     run = Path(run_dir)
-    policy, cfg, which = load_run_policy(run, stage, checkpoint)
+    policy, cfg, which, trained = load_run_policy(run, stage, checkpoint)
     pcfg = to_dict(policy.config)
     own_env = env is None
     if own_env:
@@ -86,8 +87,6 @@ def export_run(run_dir: str | Path, out_dir: str | Path | None = None, checkpoin
     iface = interface(env, obs)
     if own_env:
         env.close()
-    # a policy file named bc*.pt is an imitation checkpoint; a stage name resolves as the run's
-    trained = ("bc" if Path(which).name.startswith("bc") else "ppo") if checkpoint else finished_stage(run, which)
     n_exec = n_execute or int(cfg.eval.execute_for(trained))
     out = Path(out_dir) if out_dir else run / "export"
     with torch.no_grad():
