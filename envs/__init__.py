@@ -29,18 +29,22 @@ def make_env(task: str, robot: str = "panda", cameras: str = "stereo", rand: str
 def proprio_layout(n_joints: int) -> list[tuple[str, int]]:
     """Order and sizes of ``obs["proprio"]`` (``S2RTabletopEnv.proprio`` concatenates them):
     joint positions and velocities (arm + gripper joints, rad / m), the TCP position in the
-    robot base frame (m), the gripper opening (sum of |finger joint|)."""
-    return [("joint_pos", n_joints), ("joint_vel", n_joints), ("tcp_pos", 3), ("gripper_opening", 1)]
+    robot base frame (m), the gripper opening (sum of |finger joint|), then the task command:
+    ``goal_pos``, where the task wants the object, in the robot base frame (m). The command is
+    what a real arm is told, as ManiSkill's PickCube-v1 passes ``goal_pos`` in every obs mode
+    (each task's ``goal_command`` says what it is; docs/envs.md)."""
+    return [("joint_pos", n_joints), ("joint_vel", n_joints), ("tcp_pos", 3), ("gripper_opening", 1),
+            ("goal_pos", 3)]
 
 
 def proprio_layout_for(proprio_dim: int) -> list[tuple[str, int]]:
     """The layout of a proprio vector of ``proprio_dim`` values (the joint count follows)."""
     from s2r.errors import S2RError
 
-    n, rest = divmod(proprio_dim - 4, 2)
+    n, rest = divmod(proprio_dim - 7, 2)
     if n < 1 or rest:
         raise S2RError(f"A proprio vector of {proprio_dim} values does not fit s2r's layout "
-                       "(2 x joints + 3 TCP + 1 opening); was it recorded by another version?")
+                       "(2 x joints + 3 TCP + 1 opening + 3 goal); was it recorded by another version?")
     return proprio_layout(n)
 
 

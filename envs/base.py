@@ -52,6 +52,7 @@ class S2RTabletopEnv(BaseEnv):
     INSTRUCTIONS: ClassVar[tuple[str, ...]] = ()
     EPISODE_STEPS: ClassVar[int] = 100
     PRIVILEGED_LAYOUT: ClassVar[tuple[tuple[str, int], ...]] = ()
+    GOAL_FIELD: ClassVar[str | None] = "goal_pos"  # privileged field that goal_command duplicates
     SUPPORTED_REWARD_MODES = ("normalized_dense", "dense", "sparse", "none")
     MAX_REWARD: ClassVar[float] = 1.0
 
@@ -344,6 +345,12 @@ class S2RTabletopEnv(BaseEnv):
         """Simulator state for experts / critic; layout in PRIVILEGED_LAYOUT (docs/envs.md)."""
         raise NotImplementedError
 
+    def goal_command(self) -> torch.Tensor:
+        """World position [1, 3] the task wants its object at (the task command in proprio):
+        the goal marker's centre. ``GOAL_FIELD`` names the privileged field it duplicates, whose
+        object point a policy then need not estimate from images."""
+        return self.goal_site.p
+
     @property
     def instruction(self) -> str:
         return self.INSTRUCTIONS[self.instruction_index]
@@ -390,8 +397,11 @@ class S2RTabletopEnv(BaseEnv):
         tcp_base = torch.from_numpy((base_pose.inv() * self.agent.tcp._objs[0].entity_pose).p)[None].float()
         n_grip = qpos.shape[1] - self.robot_spec.arm_dof
         opening = qpos[:, -n_grip:].abs().sum(dim=1, keepdim=True) if n_grip else torch.zeros((1, 1))
-        p = torch.cat([qpos, qvel, tcp_base, opening], dim=1).float()
-        return self._transfer.proprio(p)
+        p = self._transfer.proprio(torch.cat([qpos, qvel, tcp_base, opening], dim=1).float())
+        # the command is told, not sensed: no proprioception noise on it
+        goal = self.goal_command()[0].cpu().numpy().astype(np.float64)
+        goal_base = torch.from_numpy((base_pose.inv() * sapien.Pose(goal)).p)[None].float()
+        return torch.cat([p, goal_base], dim=1)
 
     def _common_obs(self, info: dict) -> dict:
         return dict(proprio=self.proprio(), privileged=self.privileged(info).float(),

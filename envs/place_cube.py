@@ -27,6 +27,7 @@ class PlaceCubeEnv(S2RTabletopEnv):
         "pick up the red cube and drop it in the blue area",
         "set the red cube down on the blue square",
     )
+    GOAL_FIELD = "region_pos"
     PRIVILEGED_LAYOUT = (("cube_pos", 3), ("cube_quat", 4), ("region_pos", 3), ("tcp_pos", 3),
                          ("tcp_to_cube", 3), ("cube_to_region", 3), ("region_half", 1), ("is_grasped", 1))
     CUBE_RGB = (0.9, 0.1, 0.1)

@@ -28,6 +28,7 @@ class StackCubeEnv(S2RTabletopEnv):
         "pick up the red cube and set it on the green cube",
         "build a tower: red cube on green cube",
     )
+    GOAL_FIELD = None  # the goal is cube B, an object in view
     PRIVILEGED_LAYOUT = (("cubeA_pos", 3), ("cubeA_quat", 4), ("cubeB_pos", 3), ("cubeB_quat", 4),
                          ("tcp_pos", 3), ("tcp_to_cubeA", 3), ("cubeA_to_cubeB", 3), ("is_grasped", 1))
     A_RGB = (0.9, 0.1, 0.1)
@@ -64,6 +65,12 @@ class StackCubeEnv(S2RTabletopEnv):
         grasped = self.agent.is_grasping(self.cubeA)
         return {"success": on & static & ~grasped, "is_cubeA_on_cubeB": on,
                 "is_cubeA_static": static, "is_grasped": grasped}
+
+    def goal_command(self) -> torch.Tensor:
+        """Where cube A must go: on top of cube B (which the policy still locates itself)."""
+        target = self.pose_of(self.cubeB).p.clone()
+        target[:, 2] += 2 * self.cube_half
+        return target
 
     def privileged(self, info: dict) -> torch.Tensor:
         a, b, tcp = self.pose_of(self.cubeA), self.pose_of(self.cubeB), self.pose_of(self.agent.tcp).p

@@ -179,11 +179,12 @@ def build_policy_for(cfg: TrainConfig, datasets: list) -> torch.nn.Module:
     return build_policy(cfg.policy.get("name", "chunk_vla"), params)
 
 
-def object_point_offsets(layout) -> list[int]:
-    """Offsets of the objects' xyz in a task's PRIVILEGED_LAYOUT: entries ``*_pos`` except the TCP's."""
+def object_point_offsets(layout, skip: str | None = None) -> list[int]:
+    """Offsets of the objects' xyz in a task's PRIVILEGED_LAYOUT: entries ``*_pos`` except the TCP's
+    and ``skip`` (the task's GOAL_FIELD, when the goal comes as a command instead)."""
     out, off = [], 0
     for name, dim in layout:
-        if name.endswith("_pos") and not name.startswith("tcp") and dim == 3:
+        if name.endswith("_pos") and not name.startswith("tcp") and dim == 3 and name != skip:
             out.append(off)
         off += dim
     return out
@@ -196,14 +197,21 @@ def _geometry(cfg: TrainConfig, proprio_dim: int, privileged_dim: int) -> dict:
     from s2r.envs import TASKS, layout_offset, proprio_layout_for
     from s2r.robots import get_robot
 
-    layouts = [TASKS.get(t).PRIVILEGED_LAYOUT for t in cfg.env.tasks]
-    offsets = {tuple(object_point_offsets(lay)) for lay in layouts}
+    tasks = [TASKS.get(t) for t in cfg.env.tasks]
+    layouts = [t.PRIVILEGED_LAYOUT for t in tasks]
+    # the commanded goal replaces the goal's image estimate; tasks whose goal is an object in
+    # view (StackCube) keep estimating it, and a mix of both estimates every object
+    offsets = {tuple(object_point_offsets(lay, t.GOAL_FIELD)) for lay, t in zip(layouts, tasks)}
+    if len(offsets) > 1:
+        offsets = {tuple(object_point_offsets(lay)) for lay in layouts}
     # the datasets' privileged vectors must be the layout the offsets come from
     same_size = all(sum(d for _, d in lay) == privileged_dim for lay in layouts)
     spec = get_robot(cfg.env.robot)
     usable = privileged_dim > 0 and same_size and len(offsets) == 1
+    proprio = proprio_layout_for(proprio_dim)
     return {"object_points": list(offsets.pop()) if usable else [],
-            "base_xyz": [float(v) for v in spec.base_xyz], "proprio_tcp": layout_offset(proprio_layout_for(proprio_dim), "tcp_pos")}
+            "base_xyz": [float(v) for v in spec.base_xyz], "proprio_tcp": layout_offset(proprio, "tcp_pos"),
+            "goal_command": layout_offset(proprio, "goal_pos")}
 
 
 def _rig_order(rig: str, cams: list[str]) -> list[str]:

@@ -31,6 +31,8 @@ class ChunkVLAConfig:
     object_points: list[int] = field(default_factory=list)  # privileged offsets of each object's xyz (from the task)
     base_xyz: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])  # robot base in world (from the robot)
     proprio_tcp: int = -1            # start of the base-frame TCP position in proprio (from the env); -1: none
+    goal_command: int = -1           # start of the commanded base-frame goal in proprio (from the env): it
+                                     # becomes a point token beside the estimated objects; -1: none
     points_width: int = 32
     point_fine_scale: float = 0.0    # >0: the point tokens also get offset/scale clamped to ±3 (fine alignment
                                      # near the object, where a 1-2 cm error decides the grasp); 0: off

@@ -164,6 +164,10 @@ class ChunkVLA(nn.Module):
         if cfg.keypoints > 0 and len(cfg.encoder_channels) < 2:
             raise S2RError("chunk_vla: keypoints need at least one conv stage (encoder_channels with "
                            "2+ entries); set policy.keypoints=0 otherwise.")
+        if cfg.goal_command >= 0 and cfg.goal_command + 3 > cfg.proprio_dim:
+            raise S2RError(f"chunk_vla: goal_command {cfg.goal_command} indexes past proprio_dim "
+                           f"{cfg.proprio_dim}; it is the offset of the commanded goal in proprio "
+                           "(s2r.envs.proprio_layout), or -1 for none.")
         if cfg.use_points and cfg.object_points and max(cfg.object_points) + 3 > cfg.privileged_dim:
             raise S2RError(f"chunk_vla: object_points {cfg.object_points} index past privileged_dim "
                            f"{cfg.privileged_dim}; each entry is the offset of an object's xyz in the "
@@ -186,7 +190,10 @@ class ChunkVLA(nn.Module):
         self.points = ObjectPoints(max(self.n_pts, 1), 4 if cfg.use_depth else 3, cfg.points_width, n_cam)
         self.fine_scale = float(cfg.point_fine_scale)
         self.pt_mlp = nn.Sequential(nn.Linear(9 if self.fine_scale > 0 else 6, d), nn.GELU(), nn.Linear(d, d))
-        self.pt_emb = nn.Parameter(torch.randn(max(self.n_pts, 1), d) * 0.02)
+        # the task's commanded goal (proprio, base frame) is one more point: told, not estimated
+        self.goal_command = int(cfg.goal_command)
+        self.n_cmd = 1 if self.goal_command >= 0 else 0
+        self.pt_emb = nn.Parameter(torch.randn(max(self.n_pts + self.n_cmd, 1), d) * 0.02)
         self.image_tokens = bool(cfg.image_tokens)
         self.detach_points = bool(cfg.detach_points)
         self.proprio_tcp = int(cfg.proprio_tcp)
@@ -292,8 +299,12 @@ class ChunkVLA(nn.Module):
         if self.n_kp > 0:  # one token per keypoint: its (x, y) in every camera
             kp = kp.reshape(b, n, self.n_kp, 2).permute(0, 2, 1, 3).reshape(b, self.n_kp, 2 * n)
             ctx.append(self.kp_mlp(kp) + self.kp_emb.unsqueeze(0) + self.type_emb[4])
-        if self.n_pts > 0:
-            ctx.append(self._point_tokens(pts.detach() if self.detach_points else pts, proprio))
+        if self.n_pts + self.n_cmd > 0:
+            known = pts.detach() if self.detach_points else pts
+            if self.n_cmd > 0:
+                goal = proprio[:, self.goal_command:self.goal_command + 3] + self.base_xyz
+                known = torch.cat([known, goal.unsqueeze(1)], dim=1)
+            ctx.append(self._point_tokens(known, proprio))
         return torch.cat(ctx, dim=1), pts, uv
 
     # ------------------------------------------------------------------ public API
