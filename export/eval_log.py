@@ -37,6 +37,7 @@ class EvalOptions:
     moving_eps: float = 1e-3         # m/step: translation below this is "not moving"
     angle_thresh: float = 0.5        # rad (Octo)
     gripper_window: int = 5          # steps either side of a recorded gripper change
+    goal: np.ndarray | None = None   # commanded goal (base frame, m) for logs without tf frame "goal"
 
 
 @dataclass
@@ -91,8 +92,9 @@ def check_compatible(ep: LoggedEpisode, policy: ExportedPolicy) -> None:
 
 
 def build_proprio(side: dict[str, Any], qpos: np.ndarray, qvel: np.ndarray, tcp: np.ndarray | None,
-                  where: str) -> np.ndarray:
-    """Proprio vector in the sidecar's layout from joint states and the base->tcp transform."""
+                  where: str, goal: np.ndarray | None = None) -> np.ndarray:
+    """Proprio vector in the sidecar's layout from joint states, the base->tcp transform and the
+    commanded goal (base frame: the log's tf frame ``goal``, or ``--goal``)."""
     arm_dof = int(side.get("arm_dof", len(qpos)))
     parts = []
     for name, size in side.get("proprio_layout", [["joint_pos", len(qpos)], ["joint_vel", len(qvel)]]):
@@ -107,9 +109,16 @@ def build_proprio(side: dict[str, Any], qpos: np.ndarray, qvel: np.ndarray, tcp:
             parts.append(tcp[:3, 3])
         elif name == "gripper_opening":
             parts.append([np.abs(qpos[arm_dof:]).sum()])
+        elif name == "goal_pos":
+            if goal is None:
+                raise S2RError(f"{where}: the policy is told the task's goal position (proprio field "
+                               "goal_pos), but the log has no base->goal transform on the tf topic. "
+                               "Publish the target as tf frame 'goal' (child of 'base'), or give it "
+                               "with --goal X,Y,Z (metres, robot base frame).")
+            parts.append(np.asarray(goal, np.float64).reshape(-1))
         else:
             raise S2RError(f"Sidecar proprio field {name!r} cannot be rebuilt from a log. "
-                           "Known: joint_pos, joint_vel, tcp_pos, gripper_opening.")
+                           "Known: joint_pos, joint_vel, tcp_pos, gripper_opening, goal_pos.")
         if len(parts[-1]) != int(size):
             raise S2RError(f"{where}: proprio field {name!r} has {len(parts[-1])} values, the policy "
                            f"expects {size} (joint names {side.get('joint_names')}).")
@@ -140,7 +149,8 @@ def camera_matrices(ep: LoggedEpisode, policy: ExportedPolicy) -> tuple[np.ndarr
     return np.stack(Ks).astype(np.float32), np.stack(Es).astype(np.float32), notes
 
 
-def observation(ep: LoggedEpisode, policy: ExportedPolicy, t_ns: int, max_age_ns: int) -> tuple | None:
+def observation(ep: LoggedEpisode, policy: ExportedPolicy, t_ns: int, max_age_ns: int,
+                goal_override: np.ndarray | None = None) -> tuple | None:
     """(rgb [N,H,W,3], proprio [P], depth [N,H,W,1] or None) the policy would have had at
     ``t_ns``; None if a stream has not delivered yet or is stale."""
     frames, depths = [], []
@@ -163,7 +173,11 @@ def observation(ep: LoggedEpisode, policy: ExportedPolicy, t_ns: int, max_age_ns
     if ep.tcp_times is not None:
         k = latest_at(ep.tcp_times, t_ns)
         tcp = ep.tcp_pose[k] if k >= 0 else None
-    proprio = build_proprio(policy.sidecar, ep.joint_pos[j], ep.joint_vel[j], tcp, ep.path.name)
+    goal = goal_override
+    if goal is None and ep.goal_times is not None:
+        k = latest_at(ep.goal_times, t_ns)
+        goal = ep.goal_pos[k] if k >= 0 else None
+    proprio = build_proprio(policy.sidecar, ep.joint_pos[j], ep.joint_vel[j], tcp, ep.path.name, goal)
     return np.stack(frames), proprio, (np.stack(depths) if depths else None)
 
 
@@ -187,7 +201,7 @@ def replay(ep: LoggedEpisode, policy: ExportedPolicy, opts: EvalOptions) -> Epis
         ci = int(ep.chunk_index[i]) if mode == "chunk" else 0
         if ci == 0:
             # A new chunk starts here (every step when not replaying chunks).
-            obs = observation(ep, policy, int(t_ns), int(opts.max_age_ms * 1e6))
+            obs = observation(ep, policy, int(t_ns), int(opts.max_age_ms * 1e6), opts.goal)
             chunk = None
             if obs is not None:
                 t0 = time.perf_counter()

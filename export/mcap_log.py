@@ -4,7 +4,7 @@ ROS 2 writer (sensor_msgs only, as rosbag2 would write a real robot's log).
 Topic layout (s2r convention, docs/export.md): ``/cam/<name>/image`` foxglove.CompressedImage
 (jpeg/png) or foxglove.RawImage (rgb8), ``/cam/<name>/depth`` foxglove.RawImage 16UC1 in mm,
 ``/cam/<name>/calibration`` foxglove.CameraCalibration, ``/tf`` foxglove.FrameTransforms
-(world->base, base->tcp, base-><cam>_optical), ``/robot/joint_states`` sensor_msgs/msg/JointState,
+(world->base, base->tcp, base-><cam>_optical, base->goal: the task's commanded goal), ``/robot/joint_states`` sensor_msgs/msg/JointState,
 ``/policy/action`` JSON, ``/episode/instruction`` JSON, metadata record ``episode``.
 ``log_time`` is the receive time (what a policy could have seen), ``publish_time`` the capture time.
 """
@@ -195,12 +195,14 @@ class EpisodeWriter:
         _timestamp(msg.timestamp, t_ns)
         self._proto(f"/cam/{cam.name}/calibration", msg, t_ns)
 
-    def _write_tf(self, t_ns: int, tcp_pose: np.ndarray | None) -> None:
+    def _write_tf(self, t_ns: int, tcp_pose: np.ndarray | None, goal_pos: Sequence[float] | None) -> None:
         from foxglove_schemas_protobuf.FrameTransforms_pb2 import FrameTransforms
 
         pairs = [("world", "base", self.info.T_world_base)]
         if tcp_pose is not None:
             pairs.append(("base", "tcp", tcp_pose))
+        if goal_pos is not None:
+            pairs.append(("base", "goal", goal_frame(goal_pos)))
         pairs += [("base", f"{c.name}_optical", c.T_base_cam) for c in self.info.cameras]
         msg = FrameTransforms()
         for parent, child, T in pairs:
@@ -214,8 +216,10 @@ class EpisodeWriter:
 
     def write_step(self, t_ns: int, images: Mapping[str, np.ndarray], joint_pos: Sequence[float],
                    joint_vel: Sequence[float], action: Sequence[float], tcp_pose: np.ndarray | None = None,
-                   depth: Mapping[str, np.ndarray] | None = None, chunk_index: int | None = None) -> None:
-        """One control step: what the sensors delivered at ``t_ns`` and the action then commanded."""
+                   depth: Mapping[str, np.ndarray] | None = None, chunk_index: int | None = None,
+                   goal_pos: Sequence[float] | None = None) -> None:
+        """One control step: what the sensors delivered at ``t_ns`` and the action then commanded
+        (``goal_pos``: the task's commanded goal in the base frame, logged as tf frame ``goal``)."""
         for cam in self.info.cameras:
             if cam.name not in images:
                 raise ValueError(f"write_step: no image for camera {cam.name!r}")
@@ -223,7 +227,7 @@ class EpisodeWriter:
             self._write_calibration(t_ns, cam)
             if depth is not None and cam.name in depth:
                 self._write_depth(t_ns, cam, depth[cam.name])
-        self._write_tf(t_ns, tcp_pose)
+        self._write_tf(t_ns, tcp_pose, goal_pos)
         js = {"header": ros2_msgs.header(t_ns, "base"), "name": list(self.info.joint_names),
               "position": [float(v) for v in joint_pos], "velocity": [float(v) for v in joint_vel],
               "effort": []}
@@ -264,6 +268,13 @@ class EpisodeWriter:
             self._f.close()
             self._tmp.unlink(missing_ok=True)
             self._closed = True
+
+
+def goal_frame(goal_pos: Sequence[float]) -> np.ndarray:
+    """The commanded goal point as a transform (identity rotation) for the tf tree."""
+    T = np.eye(4)
+    T[:3, 3] = np.asarray(goal_pos, dtype=np.float64).reshape(3)
+    return T
 
 
 def _json_default(o: Any) -> Any:
@@ -318,7 +329,7 @@ class Ros2EpisodeWriter:
     def write_step(self, t_ns: int, images: Mapping[str, np.ndarray], joint_pos: Sequence[float],
                    joint_vel: Sequence[float], action: Sequence[float] | None, tcp_pose: np.ndarray | None = None,
                    depth: Mapping[str, np.ndarray] | None = None, chunk_index: int | None = None,
-                   stamp_ns: int | None = None) -> None:
+                   stamp_ns: int | None = None, goal_pos: Sequence[float] | None = None) -> None:
         """``stamp_ns`` is the header (capture) stamp; ``t_ns`` the log (receive) time."""
         stamp_ns = t_ns if stamp_ns is None else stamp_ns
         for cam in self.info.cameras:
@@ -346,6 +357,8 @@ class Ros2EpisodeWriter:
         tfs += [self._tf("base", f"{c.name}_optical", c.T_base_cam, stamp_ns) for c in self.info.cameras]
         if tcp_pose is not None:
             tfs.append(self._tf("base", "tcp", tcp_pose, stamp_ns))
+        if goal_pos is not None:
+            tfs.append(self._tf("base", "goal", goal_frame(goal_pos), stamp_ns))
         self._msg(self.tf_topic, "tf2_msgs/TFMessage", {"transforms": tfs}, t_ns, stamp_ns)
         self._msg(self.joint_topic, "sensor_msgs/JointState", {
             "header": ros2_msgs.header(stamp_ns, "base"), "name": list(self.info.joint_names),
@@ -603,6 +616,8 @@ class LoggedEpisode:
     chunk_index: list[int | None]
     tcp_times: np.ndarray | None = None
     tcp_pose: np.ndarray | None = None      # [T, 4, 4] tcp in base frame
+    goal_times: np.ndarray | None = None
+    goal_pos: np.ndarray | None = None      # [T, 3] commanded goal in base frame (tf base->goal)
     cam_pose: dict[str, np.ndarray] = field(default_factory=dict)   # last base->cam optical
     depth: dict[str, CameraStream] = field(default_factory=dict)
     world_base: np.ndarray | None = None
@@ -780,18 +795,23 @@ def _load_tf(ep: LoggedEpisode, raw: RawLog, topics: TopicMap) -> None:
     s = raw.series.get(topics.tf) if topics.tf else None
     if s is None:
         return
-    t_tcp, tcp = [], []
+    t_tcp, tcp, t_goal, goal = [], [], [], []
     for t, m in zip(s.log_times, s.msgs):
         for parent, child, T in _tf_pairs(m, s.schema):
             if parent == "base" and child == "tcp":
                 t_tcp.append(t)
                 tcp.append(T)
+            elif parent == "base" and child == "goal":
+                t_goal.append(t)
+                goal.append(T[:3, 3])
             elif parent == "base" and child.endswith("_optical"):
                 ep.cam_pose[child[: -len("_optical")]] = T
             elif parent == "world" and child == "base":
                 ep.world_base = T
     if tcp:
         ep.tcp_times, ep.tcp_pose = np.asarray(t_tcp, np.int64), np.stack(tcp)
+    if goal:
+        ep.goal_times, ep.goal_pos = np.asarray(t_goal, np.int64), np.stack(goal)
 
 
 def latest_at(times: np.ndarray, t: int) -> int:

@@ -175,6 +175,8 @@ def record(out_dir: str | Path, opts: RecordOptions, policy: Any = None, env: An
 
 
 def record_episode(env: Any, actor: Any, policy_name: str, seed: int, path: Path, opts: RecordOptions) -> Path:
+    from s2r.envs import layout_offset, proprio_layout
+
     obs, info = env.reset(seed=seed)
     actor.reset(env, obs, info)
     u = env.unwrapped
@@ -188,6 +190,7 @@ def record_episode(env: Any, actor: Any, policy_name: str, seed: int, path: Path
     cls = EpisodeWriter if opts.log_format == "s2r" else Ros2EpisodeWriter
     writer = cls(path, info_rec, image_format=opts.image_format)
     n_j = len(names)
+    goal = layout_offset(proprio_layout(n_j), "goal_pos")
     t0 = time.time_ns()
     dt = int(round(1e9 / fps))
     success = False
@@ -205,7 +208,7 @@ def record_episode(env: Any, actor: Any, policy_name: str, seed: int, path: Path
             images = {c: v["rgb"] for c, v in obs["cameras"].items()}
             depth = {c: v["depth"] for c, v in obs["cameras"].items() if "depth" in v} if opts.depth else None
             writer.write_step(t0 + step * dt, images, p[:n_j], p[n_j: 2 * n_j], action, tcp_pose=tcp,
-                              depth=depth, chunk_index=chunk_index)
+                              depth=depth, chunk_index=chunk_index, goal_pos=p[goal: goal + 3])
             obs, _, terminated, truncated, info = env.step(np.asarray(action, np.float32))
             success |= bool(info["success"])
             step += 1

@@ -398,7 +398,7 @@ def test_through_success_episode_runs_to_the_time_limit():
 def test_proprio_follows_the_published_layout(robot):
     """obs["proprio"] is s2r.envs.proprio_layout: what training and export index by name."""
     from s2r.envs import layout_offset, proprio_layout, proprio_layout_for
-    from s2r.export.record import tcp_in_base
+    from s2r.export.record import tcp_in_base, world_base
 
     env = _make("PickCube", robot, obs_mode="state_dict")
     try:
@@ -413,6 +413,30 @@ def test_proprio_follows_the_published_layout(robot):
         np.testing.assert_allclose(p[:n], u.agent.robot.get_qpos()[0].numpy(), atol=1e-5)
         t = layout_offset(layout, "tcp_pos")
         np.testing.assert_allclose(p[t:t + 3], tcp_in_base(env)[:3, 3], atol=1e-4)
+        g = layout_offset(layout, "goal_pos")
+        goal = np.linalg.inv(world_base(env)) @ np.r_[u.goal_command()[0].numpy(), 1.0]
+        np.testing.assert_allclose(p[g:g + 3], goal[:3], atol=1e-5)
+        assert np.linalg.norm(p[g:g + 3] - p[t:t + 3]) > 0.02   # the goal, not the TCP again
+    finally:
+        env.close()
+
+
+def test_goal_command_is_exact_under_sensor_noise_and_follows_each_task():
+    """The goal is told, not sensed: proprioception noise leaves it alone. StackCube commands
+    the place on top of cube B."""
+    from s2r.envs import layout_offset, proprio_layout_for
+
+    env = _make("StackCube", transfer="sensor", obs_mode="state_dict")
+    try:
+        obs, _ = env.reset(seed=5)
+        u = env.unwrapped
+        lay = proprio_layout_for(obs["proprio"].shape[0])
+        g = layout_offset(lay, "goal_pos")
+        b = u.cubeB.pose.p[0].numpy() - u.agent.robot.pose.p[0].numpy()   # the base is not rotated
+        np.testing.assert_allclose(obs["proprio"][g:g + 3], b + [0, 0, 2 * u.cube_half], atol=1e-5)
+        # while the sensed joints do carry the episode's noise
+        assert u._transfer.values["transfer.proprio_noise"] > 0
+        assert not np.allclose(obs["proprio"][:3], u.agent.robot.get_qpos()[0, :3].numpy(), atol=1e-7)
     finally:
         env.close()
 

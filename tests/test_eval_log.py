@@ -213,8 +213,9 @@ def test_alignment_uses_last_message_received_before_each_action(setup, tmp_path
                 "layout": {"dim": [], "data_offset": 0}, "data": [0.0, 0.0, 0.0, 1.0]}, log_time=t, publish_time=t)
         else:
             w.write_message("/tf", reg["tf2_msgs/TFMessage"], {"transforms": [{
-                "header": hdr, "child_frame_id": "tcp", "transform": {
-                    "translation": {"x": 0.1, "y": 0.0, "z": 0.2}, "rotation": {"x": 0, "y": 0, "z": 0, "w": 1}}}]},
+                "header": hdr, "child_frame_id": child, "transform": {
+                    "translation": dict(zip("xyz", xyz)), "rotation": {"x": 0, "y": 0, "z": 0, "w": 1}}}
+                for child, xyz in (("tcp", (0.1, 0.0, 0.2)), ("goal", (0.45, -0.1, 0.15)))]},
                 log_time=t, publish_time=t)
     w.finish()
     policy = ExportedPolicy(setup["policy"])
@@ -229,9 +230,39 @@ def test_alignment_uses_last_message_received_before_each_action(setup, tmp_path
     for k, s in enumerate(seen[1:], start=1):    # action k at 50k ms
         t = 50 * k
         assert s == ((t - 3) // 100, t // 20), (k, s)
-    assert np.allclose(obs[1][-4:-1], [0.1, 0.0, 0.2])  # tcp position from tf2_msgs/TFMessage
+    assert np.allclose(obs[1][-7:-4], [0.1, 0.0, 0.2])  # tcp position from tf2_msgs/TFMessage
+    assert np.allclose(obs[1][-3:], [0.45, -0.1, 0.15])  # the commanded goal from tf frame "goal"
     # End to end the first action is skipped and reported, the intrinsics come from the sidecar.
     r = evaluate_logs(setup["policy"], [path], tmp_path / "r", opts, log=lambda s: None)
     assert r["overall"]["frames"] == 19 and r["overall"]["skipped"] == 1
     notes = (tmp_path / "r" / "report.md").read_text()
     assert "1 of 20 actions skipped" in notes and "used the sidecar's intrinsics" in notes
+
+
+def test_goal_comes_from_the_log_or_the_command_line(setup, tmp_path, capsys):
+    """The policy is told the task's goal (proprio goal_pos): a log without tf frame "goal" is a
+    clear error unless --goal gives it; s2r's own logs carry it."""
+    from s2r.envs import layout_offset, proprio_layout_for
+    from s2r.export.eval_log import observation, topic_map
+    from s2r.export.mcap_log import load_episode
+
+    log = _synthetic(tmp_path / "nogoal.mcap", setup["side"])
+    with pytest.raises(S2RError, match=r"no base->goal transform on the tf topic.*--goal X,Y,Z"):
+        evaluate_logs(setup["policy"], [log], tmp_path / "r", log=lambda s: None)
+    goal = np.array([0.45, -0.1, 0.15])
+    r = evaluate_logs(setup["policy"], [log], tmp_path / "r", EvalOptions(goal=goal), log=lambda s: None)
+    assert r["overall"]["frames"] == 3
+    policy = ExportedPolicy(setup["policy"])
+    ep = load_episode(log, topic_map(policy, EvalOptions()), setup["side"]["joint_names"])
+    obs = observation(ep, policy, int(ep.action_times[-1]), 10**9, goal)
+    g = layout_offset(proprio_layout_for(int(setup["side"]["proprio_dim"])), "goal_pos")
+    assert np.allclose(obs[1][g:g + 3], goal)
+    # s2r record logs the goal it commanded as base->goal
+    own = load_episode(setup["own"], topic_map(policy, EvalOptions()), setup["side"]["joint_names"])
+    assert own.goal_pos is not None and own.goal_pos.shape == (STEPS, 3)
+    assert np.allclose(own.goal_pos[0], observation(own, policy, int(own.action_times[0]), 10**9)[1][g:g + 3])
+    for bad in ("0.4,0.1", "a,b,c", "0.4,nan,0.1"):
+        rc = main(["eval-log", str(setup["policy"]), str(log), "--out", str(tmp_path / "c"), "--goal", bad])
+        err = capsys.readouterr().err
+        assert rc == 2 and f"--goal {bad!r} is not a position" in err and "e.g. --goal" in err
+    assert not (tmp_path / "c").exists()

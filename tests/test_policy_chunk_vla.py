@@ -92,10 +92,13 @@ def test_overfits_tiny_fixed_batch():
     assert last < 0.25 * first, (first, last)
 
 
-@pytest.mark.parametrize("points", [False, True], ids=["no-points", "object-points"])
+GOAL = dict(POINTS, object_points=[0], proprio_tcp=P - 7, goal_command=P - 3)  # env layout: ..., tcp 3, opening 1, goal 3
+
+
+@pytest.mark.parametrize("points", ["none", "points", "goal"], ids=["no-points", "object-points", "goal-command"])
 def test_predict_chunk_scripts(tmp_path, points):
-    pol = small_policy(**(POINTS if points else {})).eval()
-    assert pol.n_pts == (2 if points else 0)
+    pol = small_policy(**{"none": {}, "points": POINTS, "goal": GOAL}[points]).eval()
+    assert pol.n_pts == {"none": 0, "points": 2, "goal": 1}[points]
     b = make_batch(1)
     wrapped = torch.jit.script(_Deploy(pol))
     args = (b["rgb"], b["intrinsic"], b["extrinsic"], b["proprio"], b["lang"])
@@ -113,6 +116,25 @@ def test_object_points_losses_reported_and_trained():
     pol.zero_grad()
     pol.head.loss(pol.encode(make_batch(4)), torch.zeros(4, 8, A)).backward()
     assert pol.points.heat.out.weight.grad is None or pol.points.heat.out.weight.grad.abs().sum() == 0
+
+
+def test_commanded_goal_is_a_point_token_from_proprio():
+    """goal_command: the goal slice of proprio (base frame) becomes one more point token, the
+    last one; the estimated objects' tokens do not depend on it."""
+    pol = small_policy(**GOAL).eval()
+    b = make_batch(2)
+    with torch.no_grad():
+        ctx = pol.encode(b)
+        b2 = dict(b, proprio=b["proprio"].clone())
+        b2["proprio"][:, P - 3:] += 0.1
+        ctx2 = pol.encode(b2)
+        n_ctx_without = small_policy(**dict(GOAL, goal_command=-1)).eval().encode(b).shape[1]
+    assert ctx.shape[1] == n_ctx_without + 1
+    assert not torch.allclose(ctx[:, -1], ctx2[:, -1])
+    # the cube token (second last) sees the TCP, not the goal: unchanged
+    assert torch.allclose(ctx[:, -2], ctx2[:, -2], atol=1e-6)
+    with pytest.raises(S2RError, match="goal_command 7 indexes past proprio_dim 9"):
+        small_policy(**dict(GOAL, goal_command=P - 2))
 
 
 class _Deploy(torch.nn.Module):

@@ -57,3 +57,18 @@ def test_shared_demo_folder_is_named_by_what_the_frames_depend_on(tmp_path):
     assert demo_dir(other, "PickCube", tmp_path) != d
     explicit = make_config(overrides=[f"demos.dir={tmp_path / 'mine'}"])
     assert demo_dir(explicit, "PickCube", tmp_path) == tmp_path / "mine"
+
+
+def test_commanded_goal_replaces_the_goal_estimate_only_where_it_is_not_an_object():
+    """PickCube: the policy estimates the cube and is told the goal (proprio goal_pos);
+    StackCube, whose goal is cube B in view, still estimates both cubes."""
+    from s2r.envs import TASKS, layout_offset, proprio_layout
+    from s2r.trainers.run import _geometry
+
+    layout = proprio_layout(9)
+    pd = sum(n for _, n in layout)
+    for task, points in (("PickCube", [0]), ("PlaceCube", [0]), ("PushCube", [0]), ("StackCube", [0, 7])):
+        priv = sum(n for _, n in TASKS.get(task).PRIVILEGED_LAYOUT)
+        geo = _geometry(make_config(overrides=[f"env.tasks=[{task}]"]), pd, priv)
+        assert geo["object_points"] == points, task
+        assert geo["goal_command"] == layout_offset(layout, "goal_pos") == 22 and geo["proprio_tcp"] == 18

@@ -199,11 +199,9 @@ def _geometry(cfg: TrainConfig, proprio_dim: int, privileged_dim: int) -> dict:
 
     tasks = [TASKS.get(t) for t in cfg.env.tasks]
     layouts = [t.PRIVILEGED_LAYOUT for t in tasks]
-    # the commanded goal replaces the goal's image estimate; tasks whose goal is an object in
-    # view (StackCube) keep estimating it, and a mix of both estimates every object
+    # the commanded goal replaces the goal's image estimate; where the goal is an object in
+    # view (StackCube: GOAL_FIELD None) that object is still estimated
     offsets = {tuple(object_point_offsets(lay, t.GOAL_FIELD)) for lay, t in zip(layouts, tasks)}
-    if len(offsets) > 1:
-        offsets = {tuple(object_point_offsets(lay)) for lay in layouts}
     # the datasets' privileged vectors must be the layout the offsets come from
     same_size = all(sum(d for _, d in lay) == privileged_dim for lay in layouts)
     spec = get_robot(cfg.env.robot)

@@ -21,6 +21,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                    "action, instruction, tf (defaults: the s2r layout)")
     p.add_argument("--topics", default=None, metavar="YAML", help="topic mapping file with the same keys")
     p.add_argument("--instruction", default=None, help="instruction text (default: the log's)")
+    p.add_argument("--goal", default=None, metavar="X,Y,Z",
+                   help="the task's goal in the robot base frame (m), for logs without a tf frame 'goal' "
+                   "(default: the log's base->goal transform)")
     p.add_argument("--query", choices=["auto", "every", "chunk"], default="auto",
                    help="auto: follow the log's chunk indices if present, else query every step")
     p.add_argument("--max-age-ms", type=float, default=250.0,
@@ -31,10 +34,28 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=run)
 
 
+def parse_goal(text: str | None):
+    """``"x,y,z"`` -> float array [3] (None stays None); anything else is a clear error."""
+    import numpy as np
+
+    from s2r.errors import S2RError
+
+    if text is None:
+        return None
+    try:
+        goal = np.array([float(v) for v in text.split(",")], dtype=np.float64)
+    except ValueError:
+        goal = np.zeros(0)
+    if goal.shape != (3,) or not np.isfinite(goal).all():
+        raise S2RError(f"--goal {text!r} is not a position. Give three finite numbers in metres in the "
+                       "robot base frame, separated by commas, e.g. --goal 0.45,-0.1,0.15.")
+    return goal
+
+
 def run(args: argparse.Namespace) -> int:
     from s2r.export.eval_log import EvalOptions, evaluate_logs
 
-    opts = EvalOptions(topics=args.topic, topics_yaml=args.topics, instruction=args.instruction,
+    opts = EvalOptions(goal=parse_goal(args.goal), topics=args.topic, topics_yaml=args.topics, instruction=args.instruction,
                        max_age_ms=args.max_age_ms, allow_partial=args.allow_partial, query=args.query,
                        gripper_window=args.gripper_window)
     evaluate_logs(args.policy, args.logs, args.out, opts)
