@@ -44,14 +44,20 @@ class _HideNumEnvs(gym.Wrapper):
 
 def make_torchrl_env(task: str, robot: str = "panda", cameras: str = "stereo", rand: str = "L0", *,
                      image_size: tuple[int, int] = (128, 128), control_mode: str = "pd_ee_delta_pos",
-                     seed: int | None = None, transfer: Any = None, step_count: bool = True, **kw: Any):
-    """A TorchRL env passing ``check_env_specs``; ``success`` (bool) is in every step output."""
+                     seed: int | None = None, transfer: Any = None, step_count: bool = True,
+                     execute_steps: int = 1, **kw: Any):
+    """A TorchRL env passing ``check_env_specs``; ``success`` (bool) is in every step output.
+    ``execute_steps`` > 1: each step executes that many actions (``ExecuteChunk``), the action
+    being their concatenation."""
     from torchrl.envs import GymWrapper, RewardSum, StepCounter, TransformedEnv
 
     from s2r.envs import make_env
+    from s2r.envs.wrappers import ExecuteChunk
 
     genv = make_env(task, robot, cameras, rand, image_size=image_size, control_mode=control_mode,
                     seed=None, transfer=transfer, **kw)
+    if execute_steps > 1:
+        genv = ExecuteChunk(genv, execute_steps)
     env = GymWrapper(_HideNumEnvs(genv), device="cpu")
     env.set_info_dict_reader(SuccessReader())
     if seed is not None:

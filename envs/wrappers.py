@@ -40,6 +40,30 @@ def _scalar(v: Any) -> Any:
     return v
 
 
+class ExecuteChunk(gym.Wrapper):
+    """One step executes ``k`` actions in order (the action is their concatenation, [k*A]), as a
+    chunking policy commits to the first k actions of each chunk: reward is their sum, the
+    observation and info are the last one's, and the chunk stops early when the episode ends.
+    PPO fine-tunes a chunk policy through this the way it is executed (``eval.execute_steps``)."""
+
+    def __init__(self, env: gym.Env, k: int) -> None:
+        super().__init__(env)
+        if int(k) < 1:
+            raise ValueError(f"ExecuteChunk needs k >= 1 actions per step, got {k}")
+        self.k = int(k)
+        a = env.action_space
+        self.action_space = gym.spaces.Box(np.tile(a.low, self.k), np.tile(a.high, self.k), dtype=a.dtype)
+
+    def step(self, action):
+        total = 0.0
+        for a in np.asarray(action).reshape(self.k, -1):
+            obs, reward, terminated, truncated, info = self.env.step(a)
+            total += float(reward)
+            if terminated or truncated:
+                break
+        return obs, total, terminated, truncated, info
+
+
 class S2RGymEnv(gym.Wrapper):
     """Unbatched numpy obs (docs/architecture.md); info has success, instruction, rand.
 

@@ -13,7 +13,7 @@ from s2r.trainers.policies import build_policy
 ENV = dict(robot="panda", cameras="stereo", image_size=[128, 128], control_mode="pd_ee_delta_pos")
 
 
-def tiny_policy(proprio_dim: int = 22, privileged_dim: int = 20):
+def tiny_policy(proprio_dim: int = 25, privileged_dim: int = 20):
     torch.manual_seed(0)
     pol = build_policy("chunk_vla", dict(cameras=["left", "right"], image_size=[128, 128], proprio_dim=proprio_dim,
                                          action_dim=4, privileged_dim=privileged_dim, chunk=4, encoder_input=64,
@@ -45,7 +45,28 @@ def test_run_episode_reports_success_and_frames(env):
     assert r2["return"] == pytest.approx(r["return"])           # seeded: same episode again
 
 
+def test_execute_chunk_steps_k_actions_and_sums_their_reward(env):
+    """ExecuteChunk (PPO on chunks): one step = k actions in order, reward their sum, the last
+    observation; a chunk running past the time limit stops there."""
+    from s2r.envs.wrappers import ExecuteChunk
+
+    acts = np.random.default_rng(0).uniform(-1, 1, (6, 4)).astype(np.float32)
+    env.reset(seed=7)
+    single = [env.step(a) for a in acts]
+    chunked = ExecuteChunk(env, 4)
+    assert chunked.action_space.shape == (16,)
+    chunked.reset(seed=7)
+    obs1, r1, term1, trunc1, _ = chunked.step(acts[:4].reshape(-1))
+    assert r1 == pytest.approx(sum(s[1] for s in single[:4]), rel=1e-6) and not (term1 or trunc1)
+    np.testing.assert_allclose(obs1["proprio"], single[3][0]["proprio"], atol=1e-6)
+    tail = np.concatenate([acts[4:], acts[:2]]).reshape(-1)   # 4 actions, 2 left in the episode
+    obs2, r2, _, trunc2, _ = chunked.step(tail)
+    assert trunc2 and r2 == pytest.approx(sum(s[1] for s in single[4:]), rel=1e-6)
+    np.testing.assert_allclose(obs2["proprio"], single[5][0]["proprio"], atol=1e-6)
+
+
 def test_ppo_smoke_collects_updates_and_checkpoints(tmp_path):
+    """Chunked PPO (2 actions per decision): the frame budget and the log count env steps."""
     from s2r.io import load_torch
     from s2r.trainers.ppo import train_ppo
 
@@ -56,7 +77,7 @@ def test_ppo_smoke_collects_updates_and_checkpoints(tmp_path):
     logged = []
     ckpt = tmp_path / "ppo_last.pt"
     train_ppo(pol, cfg, ENV, ["PickCube"], "L0", ckpt, privileged_dim=20, progress=False,
-              log=lambda f, v: logged.append((f, v)))
+              log=lambda f, v: logged.append((f, v)), execute=2)
     assert [f for f, _ in logged] == [20, 40]
     first, second = logged[0][1], logged[1][1]
     assert first["critic_only"] == 1.0 and second["critic_only"] == 0.0
@@ -92,4 +113,4 @@ def test_ppo_two_tasks_share_one_critic(tmp_path):
 
     critic = load_torch(tmp_path / "ppo_last.pt")["critic"]
     first = next(v for k, v in critic.items() if k.endswith("weight"))
-    assert first.shape[1] == priv + 22 + 384
+    assert first.shape[1] == priv + 25 + 384

@@ -36,11 +36,14 @@ def test_bad_overrides_are_user_errors():
         make_config("default", ["eval.execute_steps=99"])
 
 
-def test_imitation_executes_chunks_and_ppo_replans():
+def test_imitation_and_ppo_execute_chunks():
     cfg = make_config("default")
-    assert cfg.eval.bc_execute_steps == 4 and cfg.eval.execute_steps == 1
+    assert cfg.eval.bc_execute_steps == 4 and cfg.eval.execute_steps == 4
     with pytest.raises(S2RError, match="bc_execute_steps"):
         make_config("default", ["eval.bc_execute_steps=0"])
+    with pytest.raises(S2RError, match=r"ppo.minibatch \(50\) count env steps and must be multiples of eval.execute_steps \(4"):
+        make_config("default", ["ppo.minibatch=50", "ppo.frames_per_batch=400"])
+    assert make_config("default", ["ppo.minibatch=50", "eval.execute_steps=2"]).ppo.minibatch == 50
 
 
 def test_shared_demo_folder_is_named_by_what_the_frames_depend_on(tmp_path):

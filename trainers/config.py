@@ -90,7 +90,8 @@ class EvalSection:
     episodes: int = 100                  # per level
     seed_offset: int = 1_000_000         # held-out seeds: seed_offset + i, disjoint from demo seeds
     workers: int = 2
-    execute_steps: int = 1               # PPO policy: actions executed per chunk (1 = re-plan every step, as PPO trains it)
+    execute_steps: int = 4               # PPO policy: actions executed per chunk, in PPO training too (each
+                                         # PPO decision is that many chunk actions; 1 = re-plan every step)
     bc_execute_steps: int = 4            # imitation policy: commit to this many actions of each chunk
     # (as ACT executes chunks: re-planning every step, the first action at the cube stays "open"
     # and the arm stalls; 20 L2 seeds: 0 % success at 1, 55 % at 4, 40 % at 8, 45 % at 16)
@@ -116,7 +117,7 @@ class TrainConfig:
 
 QUICK = [
     "demos.episodes=6", "bc.steps=150", "bc.batch_size=16", "bc.warmup_steps=20", "bc.ckpt_every=50",
-    "bc.log_every=10", "ppo.total_frames=200", "ppo.frames_per_batch=100", "ppo.minibatch=50",
+    "bc.log_every=10", "ppo.total_frames=200", "ppo.frames_per_batch=100", "ppo.minibatch=20",
     "ppo.epochs=2", "ppo.critic_warmup_batches=1", "ppo.bc_decay_frames=200",
     "eval.episodes=4", "eval.videos=1",
 ]
@@ -152,3 +153,8 @@ def validate(cfg: TrainConfig) -> None:
         if not 1 <= getattr(cfg.eval, name) <= int(cfg.policy.get("chunk", 16)):
             raise S2RError(f"eval.{name} must be between 1 and policy.chunk ({cfg.policy.get('chunk', 16)}), "
                            f"got {getattr(cfg.eval, name)}.")
+    k = cfg.eval.execute_steps  # PPO decides every k env steps; its budgets are in env steps
+    if cfg.ppo.enabled and (cfg.ppo.frames_per_batch % k or cfg.ppo.minibatch % k):
+        raise S2RError(f"ppo.frames_per_batch ({cfg.ppo.frames_per_batch}) and ppo.minibatch "
+                       f"({cfg.ppo.minibatch}) count env steps and must be multiples of eval.execute_steps "
+                       f"({k}, the chunk actions of each PPO decision).")

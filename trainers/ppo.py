@@ -2,8 +2,12 @@
 
 * Collection: ``MultiSyncCollector`` over worker processes (one torch thread each), each running
   the TorchRL env of the task plus a ``UnaryTransform`` that adds the instruction embedding.
-* Actor: ``ProbabilisticActor`` whose Normal mean is the first action of the policy's predicted
-  chunk (env units) and whose std is a learned per-dimension parameter (normalised units).
+* Actor: ``ProbabilisticActor`` whose Normal mean is the first ``execute`` actions of the policy's
+  predicted chunk (env units, concatenated) and whose std is a learned per-dimension parameter
+  (normalised units, shared by the k actions). Each env step executes those k actions in order
+  (``ExecuteChunk``), so PPO fine-tunes the policy the way it is evaluated and deployed;
+  ``gamma`` and ``lmbda`` stay per env step (raised to the power k per decision), and the frame
+  budgets count env steps.
 * Critic: ``ValueOperator`` on privileged simulator state + proprio + the instruction embedding
   (never deployed); several tasks share it with their privileged vectors zero-padded to the longest.
 * Loss: ``ClipPPOLoss`` + ``GAE``, plus ``bc_coef * ||mean - mean_imitation||²`` (normalised
@@ -63,7 +67,7 @@ class PadTo:
 
 
 def make_ppo_env(task: str, env_kwargs: dict[str, Any], rand: str, lang_table: Tensor,
-                 through_success: bool = True, privileged_dim: int = 0):
+                 through_success: bool = True, privileged_dim: int = 0, execute: int = 1):
     """One worker's env: the task's TorchRL env + the instruction embedding under ``lang``
     (+ ``privileged`` zero-padded to ``privileged_dim`` when tasks of different layouts share the
     critic). ``through_success``: episodes run to the time limit, so holding the goal is rewarded."""
@@ -75,7 +79,7 @@ def make_ppo_env(task: str, env_kwargs: dict[str, Any], rand: str, lang_table: T
     env = make_torchrl_env(task, env_kwargs["robot"], env_kwargs["cameras"], rand,
                            image_size=tuple(env_kwargs["image_size"]),
                            control_mode=env_kwargs["control_mode"],
-                           terminate_on_success=not through_success)
+                           terminate_on_success=not through_success, execute_steps=execute)
     env = env.append_transform(UnaryTransform(in_keys=["instruction_id"], out_keys=["lang"],
                                               fn=LangLookup(lang_table)))
     own = int(env.observation_spec["privileged"].shape[-1])
@@ -97,9 +101,10 @@ def obs_keys(cameras: list[str], depth: bool) -> list:
 class ChunkActorMean(nn.Module):
     """Flat obs tensors → (loc, scale) in env units, plus ``loc_norm`` (normalised units)."""
 
-    def __init__(self, policy: nn.Module, init_log_std: float) -> None:
+    def __init__(self, policy: nn.Module, init_log_std: float, execute: int = 1) -> None:
         super().__init__()
         self.policy = policy
+        self.execute = int(execute)
         cfg = policy.config
         self.cameras, self.depth = list(cfg.cameras), bool(cfg.use_depth)
         self.log_std = nn.Parameter(torch.full((cfg.action_dim,), float(init_log_std)))
@@ -121,21 +126,22 @@ class ChunkActorMean(nn.Module):
     def forward(self, *tensors: Tensor) -> tuple[Tensor, Tensor, Tensor]:
         b, unbatched = self.batch_from(tensors)
         lead = tensors[-2].shape[:-1]
-        loc_norm = self.policy.predict_chunk(b)[:, 0]
-        loc = self.policy.unnormalize_action(loc_norm)
-        scale = (self.log_std.exp() * self.policy.action_std).expand_as(loc)
+        chunk = self.policy.predict_chunk(b)[:, :self.execute]           # [B, k, A] normalised
+        loc_norm = chunk.flatten(1)
+        loc = self.policy.unnormalize_action(chunk).flatten(1)
+        scale = (self.log_std.exp() * self.policy.action_std).repeat(self.execute).expand_as(loc)
         out = [loc_norm, loc, scale]
         if unbatched:
             return tuple(x[0] for x in out)
         return tuple(x.reshape(*lead, x.shape[-1]) for x in out)
 
 
-def make_actor(policy: nn.Module, init_log_std: float):
-    """(ProbabilisticActor, its mean TensorDictModule)."""
+def make_actor(policy: nn.Module, init_log_std: float, execute: int = 1):
+    """(ProbabilisticActor, its mean TensorDictModule); actions are ``execute`` chunk steps."""
     from torchrl.modules import IndependentNormal, ProbabilisticActor
 
     cfg = policy.config
-    module = TensorDictModule(ChunkActorMean(policy, init_log_std), in_keys=obs_keys(cfg.cameras, cfg.use_depth),
+    module = TensorDictModule(ChunkActorMean(policy, init_log_std, execute), in_keys=obs_keys(cfg.cameras, cfg.use_depth),
                               out_keys=["loc_norm", "loc", "scale"])
     actor = ProbabilisticActor(module, in_keys=["loc", "scale"], distribution_class=IndependentNormal,
                                return_log_prob=True)
@@ -165,8 +171,9 @@ def bc_weight(cfg, frames: int) -> float:
 
 def train_ppo(policy: nn.Module, cfg, env_cfg: dict[str, Any], tasks: list[str], rand: str,
               ckpt_path: Path, *, privileged_dim: int, log: Callable[[int, dict[str, float]], None],
-              progress: bool = True) -> nn.Module:
-    """Fine-tune ``policy`` (in place) with PPO; resumes from ``ckpt_path``. Returns the policy."""
+              progress: bool = True, execute: int = 1) -> nn.Module:
+    """Fine-tune ``policy`` (in place) with PPO; resumes from ``ckpt_path``. Returns the policy.
+    ``execute``: chunk actions per decision (the evaluation's ``execute_steps`` for PPO)."""
     from torchrl.collectors import MultiSyncCollector
     from torchrl.objectives import ClipPPOLoss
     from torchrl.objectives.value import GAE
@@ -179,7 +186,8 @@ def train_ppo(policy: nn.Module, cfg, env_cfg: dict[str, Any], tasks: list[str],
     if cfg.freeze_encoder:
         for p in policy.encoder.parameters():
             p.requires_grad_(False)
-    actor, actor_mean = make_actor(policy, cfg.init_log_std)
+    k = max(1, min(int(execute), policy.config.chunk))
+    actor, actor_mean = make_actor(policy, cfg.init_log_std, k)
     ck = load_torch(ckpt_path) if ckpt_path.is_file() else None
     base_in = privileged_dim + policy.config.proprio_dim
     with_lang = ck is None or _critic_reads_lang(ck, base_in)
@@ -187,7 +195,8 @@ def train_ppo(policy: nn.Module, cfg, env_cfg: dict[str, Any], tasks: list[str],
     loss_mod = ClipPPOLoss(actor, critic, clip_epsilon=cfg.clip, entropy_bonus=cfg.entropy_coef > 0,
                            entropy_coeff=cfg.entropy_coef or None, critic_coeff=1.0,
                            loss_critic_type="smooth_l1", normalize_advantage=True)
-    gae = GAE(gamma=cfg.gamma, lmbda=cfg.lmbda, value_network=critic, average_gae=False)
+    # per-decision discounting of a k-step decision keeps the horizon in env steps
+    gae = GAE(gamma=cfg.gamma ** k, lmbda=cfg.lmbda ** k, value_network=critic, average_gae=False)
     actor_params = [p for p in actor.parameters() if p.requires_grad]
     opt = torch.optim.AdamW([{"params": actor_params, "lr": cfg.lr},
                              {"params": list(critic.parameters()), "lr": cfg.critic_lr}], weight_decay=0.0)
@@ -202,8 +211,10 @@ def train_ppo(policy: nn.Module, cfg, env_cfg: dict[str, Any], tasks: list[str],
 
     tables = {t: instruction_table(t) for t in tasks}
     env_fns = [functools.partial(make_ppo_env, tasks[i % len(tasks)], env_cfg, rand, tables[tasks[i % len(tasks)]],
-                                 cfg.through_success, privileged_dim) for i in range(cfg.workers)]
+                                 cfg.through_success, privileged_dim, k) for i in range(cfg.workers)]
     remaining = cfg.total_frames - frames
+    # the collector counts decisions; budgets are env steps (exact: episodes end on the time
+    # limit, EPISODE_STEPS a multiple of k, unless a task's fail ends one inside a chunk)
     from torchrl.weight_update import SharedMemWeightSyncScheme
 
     # atomic: workers act with a private copy that changes only at update_policy_weights_()
@@ -212,8 +223,8 @@ def train_ppo(policy: nn.Module, cfg, env_cfg: dict[str, Any], tasks: list[str],
     # threads deadlocks the workers, so the collector always spawns.
     if mp.get_start_method(allow_none=True) != "spawn":
         mp.set_start_method("spawn", force=True)
-    collector = MultiSyncCollector(env_fns, policy=actor, frames_per_batch=cfg.frames_per_batch,
-                                   total_frames=remaining, num_sub_threads=1, num_threads=cfg.threads,
+    collector = MultiSyncCollector(env_fns, policy=actor, frames_per_batch=max(1, cfg.frames_per_batch // k),
+                                   total_frames=-(-remaining // k), num_sub_threads=1, num_threads=cfg.threads,
                                    cat_results="stack",
                                    weight_sync_schemes={"policy": SharedMemWeightSyncScheme(atomic=True)})
     bar = tqdm(total=cfg.total_frames, initial=frames, desc="ppo", unit="frame", disable=not progress,
@@ -222,11 +233,12 @@ def train_ppo(policy: nn.Module, cfg, env_cfg: dict[str, Any], tasks: list[str],
     try:
         for data in collector:
             collect_s = time.time() - t_collect
-            n = data.numel()
+            n = data.numel() * k
             frames += n
             batches += 1
             stats = _update(data, actor_mean, critic, reference, loss_mod, gae, opt, cfg,
-                            critic_only=batches <= cfg.critic_warmup_batches, bc_w=bc_weight(cfg, frames - n))
+                            critic_only=batches <= cfg.critic_warmup_batches, bc_w=bc_weight(cfg, frames - n),
+                            minibatch=max(1, cfg.minibatch // k), execute=k)
             stats["env_steps_per_s"] = n / max(collect_s, 1e-9)
             collector.update_policy_weights_()
             log(frames, stats)
@@ -247,7 +259,7 @@ def train_ppo(policy: nn.Module, cfg, env_cfg: dict[str, Any], tasks: list[str],
 
 
 def _update(data: TensorDict, actor_mean, critic, reference, loss_mod, gae, opt, cfg, *, critic_only: bool,
-            bc_w: float) -> dict[str, float]:
+            bc_w: float, minibatch: int, execute: int = 1) -> dict[str, float]:
     t0 = time.time()
     data = data.clone()
     success = data.get(("next", "success")).float().reshape(-1)
@@ -259,7 +271,7 @@ def _update(data: TensorDict, actor_mean, critic, reference, loss_mod, gae, opt,
         gae(data)
         flat = data.reshape(-1)
         keys = obs_keys(reference.config.cameras, reference.config.use_depth)
-        ref_mod = ChunkActorMean(reference, 0.0)
+        ref_mod = ChunkActorMean(reference, 0.0, execute)
         ref = [ref_mod(*[flat.get(k)[i:i + 100] for k in keys])[0] for i in range(0, flat.numel(), 100)]
         flat.set("ref_loc_norm", torch.cat(ref))
     sums: dict[str, float] = {}
@@ -269,8 +281,8 @@ def _update(data: TensorDict, actor_mean, critic, reference, loss_mod, gae, opt,
         if stopped:
             break
         perm = torch.randperm(flat.numel())
-        for i in range(0, flat.numel(), cfg.minibatch):
-            mb = flat[perm[i:i + cfg.minibatch]]
+        for i in range(0, flat.numel(), minibatch):
+            mb = flat[perm[i:i + minibatch]]
             out = loss_mod(mb)
             loss = out["loss_critic"]
             if not critic_only:
@@ -292,7 +304,7 @@ def _update(data: TensorDict, actor_mean, critic, reference, loss_mod, gae, opt,
                 stopped = 1.0  # early stop (as in CleanRL's target_kl): the policy moved enough
                 break
     stats = {k: v / max(n_mb, 1) for k, v in sums.items()}
-    stats.update(reward_mean=float(reward.mean()), success_step_frac=float(success.mean()),
+    stats.update(reward_mean=float(reward.mean()) / execute, success_step_frac=float(success.mean()),
                  success_rate=float(success[done].mean()) if done.any() else float("nan"),
                  episodes_done=float(done.sum()), bc_weight=bc_w, update_s=time.time() - t0,
                  log_std=float(actor_mean.module.log_std.detach().mean()),

@@ -320,7 +320,8 @@ def stage_ppo(cfg: TrainConfig, run_dir: Path, logger, progress: bool) -> torch.
     env_cfg = dict(robot=cfg.env.robot, cameras=cfg.env.cameras, image_size=cfg.env.image_size,
                    control_mode=cfg.env.control_mode)
     policy = train_ppo(policy, cfg.ppo, env_cfg, tasks, cfg.env.rand, ckpt, privileged_dim=priv,
-                       log=lambda s, v: logger.log("ppo", s, v), progress=progress)
+                       log=lambda s, v: logger.log("ppo", s, v), progress=progress,
+                       execute=cfg.eval.execute_for("ppo"))
     save_policy(run_dir / "checkpoints" / "ppo.pt", policy.eval(), name, "ppo")
     return policy
 
