@@ -30,7 +30,7 @@ def _train(args: list[str]) -> subprocess.Popen:
 
 
 def test_kill9_during_imitation_then_resume(tmp_path):
-    ds = make_dataset(tmp_path / "demos", lengths=(9, 8, 7), p=22)  # s2r's proprio layout (9 joints)
+    ds = make_dataset(tmp_path / "demos", lengths=(9, 8, 7), p=25)  # s2r's proprio layout (9 joints)
     sets = SMALL + [f"demos.dir={ds.root}", "demos.episodes=3", "bc.steps=300", "bc.ckpt_every=10"]
     proc = _train(["--env", "PickCube", "--preset", "quick", "--out", str(tmp_path / "runs")]
                   + [x for s in sets for x in ("--set", s)])
@@ -80,7 +80,7 @@ def test_kill9_during_ppo_then_resume(tmp_path):
     """Killed (with its collector workers) mid-PPO, the run resumes from the last PPO checkpoint
     and finishes with one metrics row per batch. The synthetic demos have the real PickCube/
     Panda proprio and privileged sizes, so PPO runs on the simulator (32x32 stereo)."""
-    ds = make_dataset(tmp_path / "demos", lengths=(9, 8, 7), p=22, k=20)
+    ds = make_dataset(tmp_path / "demos", lengths=(9, 8, 7), p=25, k=20)
     sets = [s for s in SMALL if not s.startswith("ppo.")] + [
         f"demos.dir={ds.root}", "demos.episodes=3", "bc.steps=20", "bc.ckpt_every=10", "ppo.enabled=true",
         "ppo.total_frames=200", "ppo.frames_per_batch=20", "ppo.minibatch=10", "ppo.epochs=1",
