@@ -242,15 +242,18 @@ def test_transfer_physics_sets_mass_and_friction(front):
 
 
 # ---------------------------------------------------------------- TorchRL
-@pytest.mark.parametrize("task,robot,rig", [("PickCube", "panda", "stereo"), ("StackCube", "widowx", "multiview")])
-def test_torchrl_env_passes_check_env_specs(task, robot, rig):
+@pytest.mark.parametrize("task,robot,rig,k", [("PickCube", "panda", "stereo", 1), ("StackCube", "widowx", "multiview", 1),
+                                         ("PickCube", "piper", "stereo", 4)])
+def test_torchrl_env_passes_check_env_specs(task, robot, rig, k):
+    """k > 1: each step executes k actions (PPO on chunks); the action spec is their concatenation."""
     from torchrl.envs.utils import check_env_specs
 
     from s2r.envs.torchrl_env import make_torchrl_env
 
-    env = make_torchrl_env(task, robot, rig, "L1", image_size=SIZE, seed=0)
+    env = make_torchrl_env(task, robot, rig, "L1", image_size=SIZE, seed=0, execute_steps=k)
     try:
         check_env_specs(env)
+        assert env.action_spec.shape[-1] == 4 * k    # pd_ee_delta_pos: dx, dy, dz, gripper
         td = env.rollout(3)
         cam = next(iter(td["next", "cameras"].keys()))
         assert td["next", "cameras", cam, "rgb"].dtype.is_floating_point is False
