@@ -75,3 +75,18 @@ def test_commanded_goal_replaces_the_goal_estimate_only_where_it_is_not_an_objec
         geo = _geometry(make_config(overrides=[f"env.tasks=[{task}]"]), pd, priv)
         assert geo["object_points"] == points, task
         assert geo["goal_command"] == layout_offset(layout, "goal_pos") == 22 and geo["proprio_tcp"] == 18
+
+
+def test_checkpoint_from_before_the_goal_command_is_refused_clearly(tmp_path):
+    """A policy trained on the 2 x joints + 4 proprio of older runs cannot run on today's envs:
+    loading it names the cause instead of failing inside torch later."""
+    from s2r.trainers.policies import build_policy
+    from s2r.trainers.run import load_policy_file, save_policy
+
+    small = dict(cameras=["left", "right"], image_size=[32, 32], action_dim=4, chunk=4, encoder_input=32,
+                 encoder_channels=[8, 16], token_grid=2, d_model=32, head_layers=1)
+    save_policy(tmp_path / "old.pt", build_policy("chunk_vla", dict(small, proprio_dim=22)), "chunk_vla", "bc")
+    with pytest.raises(S2RError, match=r"takes 22 proprio values.*must be trained again"):
+        load_policy_file(tmp_path / "old.pt")
+    save_policy(tmp_path / "new.pt", build_policy("chunk_vla", dict(small, proprio_dim=25)), "chunk_vla", "bc")
+    assert load_policy_file(tmp_path / "new.pt")[0].config.proprio_dim == 25

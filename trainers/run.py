@@ -79,9 +79,18 @@ def save_policy(path: Path, policy: torch.nn.Module, policy_name: str, stage: st
 
 
 def load_policy_file(path: Path) -> tuple[torch.nn.Module, str]:
+    from s2r.envs import proprio_layout_for
+    from s2r.errors import S2RError
     from s2r.trainers.policies import build_policy
 
     ck = load_torch(path)
+    try:  # a checkpoint from before proprio carried the goal command would fail deep in torch
+        proprio_layout_for(int(ck["policy_config"].get("proprio_dim", 0)))
+    except S2RError as e:
+        raise S2RError(f"{path}: the policy takes {ck['policy_config'].get('proprio_dim')} proprio values, "
+                       "which is not s2r's observation (2 x joints + 3 TCP + 1 gripper opening + 3 goal). "
+                       "Runs trained before the task's goal joined proprio have 2 x joints + 4 values and "
+                       "must be trained again (s2r train --env ...).") from e
     policy = build_policy(ck["policy_name"], ck["policy_config"])
     policy.load_state_dict(ck["policy"])
     return policy.eval(), ck["policy_name"]
