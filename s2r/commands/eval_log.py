@@ -55,8 +55,8 @@ def parse_goal(text: str | None):
 def run(args: argparse.Namespace) -> int:
     from s2r.export.eval_log import EvalOptions, evaluate_logs
 
-    opts = EvalOptions(goal=parse_goal(args.goal), topics=args.topic, topics_yaml=args.topics, instruction=args.instruction,
+    opts = EvalOptions(topics=args.topic, topics_yaml=args.topics, instruction=args.instruction,
                        max_age_ms=args.max_age_ms, allow_partial=args.allow_partial, query=args.query,
-                       gripper_window=args.gripper_window)
+                       gripper_window=args.gripper_window, goal=parse_goal(args.goal))
     evaluate_logs(args.policy, args.logs, args.out, opts)
     return 0
