@@ -61,7 +61,7 @@ class BCSection:
 @dataclass
 class PPOSection:
     enabled: bool = True
-    total_frames: int = 48000            # env steps; L2 98 % with the goal commanded and PPO on chunks (docs/training.md)
+    total_frames: int = 48000            # env steps; L2 86-98 % in two runs with the goal commanded (docs/training.md)
     through_success: bool = True         # episodes run to the time limit: holding success is rewarded
     frames_per_batch: int = 400
     workers: int = 2                     # collector worker processes (1 torch thread each)
