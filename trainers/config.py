@@ -77,7 +77,8 @@ class PPOSection:
     init_log_std: float = -1.0           # log std of the exploration noise, in normalised action units
     target_kl: float = 0.05              # stop the epoch loop of a batch once approx. KL exceeds this
     bc_coef: float = 1.0                 # weight of ||actor - frozen imitation policy||², decays linearly
-    bc_decay_frames: int = 12000         # ... to 0 over this many frames
+    bc_decay_frames: int = 48000         # ... to 0 over this many frames (the whole run: at 12k, PPO once
+                                         # drifted from a 95 % imitation policy to 86 % at L2; docs/training.md)
     max_grad_norm: float = 0.5
     freeze_encoder: bool = True          # fine-tune fusion + head only (CPU budget)
     ckpt_every: int = 1                  # batches
