@@ -190,7 +190,8 @@ def record_episode(env: Any, actor: Any, policy_name: str, seed: int, path: Path
     cls = EpisodeWriter if opts.log_format == "s2r" else Ros2EpisodeWriter
     writer = cls(path, info_rec, image_format=opts.image_format)
     n_j = len(names)
-    goal = layout_offset(proprio_layout(n_j), "goal_pos")
+    layout = proprio_layout(n_j)
+    tcp_at, goal = layout_offset(layout, "tcp_pos"), layout_offset(layout, "goal_pos")
     t0 = time.time_ns()
     dt = int(round(1e9 / fps))
     success = False
@@ -204,7 +205,7 @@ def record_episode(env: Any, actor: Any, policy_name: str, seed: int, path: Path
             # Log the sensor values the policy saw (sensor noise included), the tcp
             # orientation from the simulator (proprio carries only the position).
             tcp = tcp_in_base(env)
-            tcp[:3, 3] = p[2 * n_j: 2 * n_j + 3]
+            tcp[:3, 3] = p[tcp_at: tcp_at + 3]
             images = {c: v["rgb"] for c, v in obs["cameras"].items()}
             depth = {c: v["depth"] for c, v in obs["cameras"].items() if "depth" in v} if opts.depth else None
             writer.write_step(t0 + step * dt, images, p[:n_j], p[n_j: 2 * n_j], action, tcp_pose=tcp,
