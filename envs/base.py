@@ -83,6 +83,11 @@ class S2RTabletopEnv(BaseEnv):
         self._state_cache: dict[Any, Any] = {}
         self.instruction_index = 0
         self._transfer = TransferState(self.transfer_cfg)
+        # A chunk executor reads the images only where it decides: with render_obs False the next
+        # observations carry the last rendered cameras (proprio, privileged and info stay fresh),
+        # which saves the rig's render on the k-1 steps inside a committed chunk (render_skipped).
+        self.render_obs = True
+        self._last_cameras: dict[str, dict[str, torch.Tensor]] | None = None
         kwargs.setdefault("enhanced_determinism", True)  # every reset gets a fresh episode seed
         super().__init__(*args, robot_uids=self.robot_spec.agent_uid, **kwargs)
 
@@ -262,6 +267,7 @@ class S2RTabletopEnv(BaseEnv):
     # ------------------------------------------------------------------ episodes
     def _initialize_episode(self, env_idx: torch.Tensor, options: dict):
         self._state_cache.clear()
+        self._last_cameras = None  # an episode's first observation is always rendered
         seed = int(self._episode_seed[0])
         draw = sample_draw(self.level, seed)
         self._transfer.begin_episode(draw, seed)
@@ -412,7 +418,9 @@ class S2RTabletopEnv(BaseEnv):
 
     def _get_obs_with_sensor_data(self, info: dict, apply_texture_transforms: bool = True) -> dict:
         obs = self._common_obs(info)
-        obs["cameras"] = self.render_rig()
+        if self.render_obs or self._last_cameras is None:
+            self._last_cameras = self.render_rig()
+        obs["cameras"] = self._last_cameras
         return obs
 
     def _sim_depth(self, rc) -> np.ndarray:

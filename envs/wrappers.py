@@ -1,6 +1,7 @@
 """Gymnasium view of an s2r ManiSkill task: unbatched numpy observations and plain info."""
 from __future__ import annotations
 
+import contextlib
 from typing import Any
 
 import gymnasium as gym
@@ -44,7 +45,8 @@ class ExecuteChunk(gym.Wrapper):
     """One step executes ``k`` actions in order (the action is their concatenation, [k*A]), as a
     chunking policy commits to the first k actions of each chunk: reward is their sum, the
     observation and info are the last one's, and the chunk stops early when the episode ends.
-    PPO fine-tunes a chunk policy through this the way it is executed (``eval.execute_steps``)."""
+    PPO fine-tunes a chunk policy through this the way it is executed (``eval.execute_steps``).
+    Only the returned observation is rendered (``render_skipped``)."""
 
     def __init__(self, env: gym.Env, k: int) -> None:
         super().__init__(env)
@@ -55,13 +57,32 @@ class ExecuteChunk(gym.Wrapper):
         self.action_space = gym.spaces.Box(np.tile(a.low, self.k), np.tile(a.high, self.k), dtype=a.dtype)
 
     def step(self, action):
-        total = 0.0
-        for a in np.asarray(action).reshape(self.k, -1):
-            obs, reward, terminated, truncated, info = self.env.step(a)
+        actions = np.asarray(action).reshape(self.k, -1)
+        total, last = 0.0, len(actions) - 1
+        for i, a in enumerate(actions):
+            with render_skipped(self.env, skip=i < last):
+                obs, reward, terminated, truncated, info = self.env.step(a)
             total += float(reward)
             if terminated or truncated:
+                if i < last and hasattr(self.env, "observe"):
+                    obs = self.env.observe()  # ended inside the chunk: its images were skipped
                 break
         return obs, total, terminated, truncated, info
+
+
+@contextlib.contextmanager
+def render_skipped(env: gym.Env, skip: bool = True):
+    """Inside, the s2r env under ``env`` does not render its cameras for new observations (they
+    repeat the last rendered images; see ``S2RTabletopEnv.render_obs``). A no-op for other envs."""
+    base = env.unwrapped
+    if not skip or not hasattr(base, "render_obs"):
+        yield
+        return
+    base.render_obs = False
+    try:
+        yield
+    finally:
+        base.render_obs = True
 
 
 class S2RGymEnv(gym.Wrapper):
@@ -94,6 +115,10 @@ class S2RGymEnv(gym.Wrapper):
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         obs, info = self.env.reset(seed=seed, options=options)
         return unbatch(obs), self._info(info)
+
+    def observe(self):
+        """The current observation, rendered now (after steps whose render was skipped)."""
+        return unbatch(self.task.get_obs())
 
     def step(self, action):
         obs, reward, terminated, truncated, info = self.env.step(action)

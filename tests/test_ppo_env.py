@@ -65,6 +65,47 @@ def test_execute_chunk_steps_k_actions_and_sums_their_reward(env):
     np.testing.assert_allclose(obs2["proprio"], single[5][0]["proprio"], atol=1e-6)
 
 
+def _count_renders(env, monkeypatch) -> list:
+    base, calls = env.unwrapped, []
+    real = base.render_rig
+    monkeypatch.setattr(base, "render_rig", lambda: calls.append(1) or real())
+    return calls
+
+
+def test_execute_chunk_renders_only_the_observation_it_returns(env, monkeypatch):
+    """The k-1 observations inside a chunk are never read, so their render is skipped; the images
+    returned are the ones a render at that step gives, also when the episode ends inside a chunk."""
+    from s2r.envs.wrappers import ExecuteChunk
+
+    acts = np.random.default_rng(1).uniform(-1, 1, (6, 4)).astype(np.float32)
+    env.reset(seed=11)
+    single = [env.step(a)[0] for a in acts]
+    calls = _count_renders(env, monkeypatch)
+    chunked = ExecuteChunk(env, 4)
+    chunked.reset(seed=11)
+    obs1 = chunked.step(acts[:4].reshape(-1))[0]
+    assert len(calls) == 2                                     # the reset's and the chunk's last step
+    for cam in ("left", "right"):
+        np.testing.assert_array_equal(obs1["cameras"][cam]["rgb"], single[3]["cameras"][cam]["rgb"])
+    obs2, _, _, trunc, _ = chunked.step(np.concatenate([acts[4:], acts[:2]]).reshape(-1))
+    assert trunc and len(calls) == 3                           # ended at its 2nd action: rendered once
+    np.testing.assert_array_equal(obs2["cameras"]["left"]["rgb"], single[5]["cameras"]["left"]["rgb"])
+    assert env.unwrapped.render_obs                            # rendering is back on after the chunk
+
+
+def test_run_episode_renders_at_decisions_only_unless_recording(env, monkeypatch):
+    from s2r.trainers.evaluate import run_episode
+
+    pol = tiny_policy(env.observation_space["proprio"].shape[0], env.observation_space["privileged"].shape[0])
+    calls = _count_renders(env, monkeypatch)
+    lang = lambda s: torch.zeros(384)  # noqa: E731
+    r = run_episode(env, pol, seed=1_000_005, execute_steps=2, lang_fn=lang)
+    assert len(calls) == 4                                     # reset + after steps 2, 4, 6
+    r_video = run_episode(env, pol, seed=1_000_005, execute_steps=2, record=True, lang_fn=lang)
+    assert len(calls) == 4 + 7                                 # a video renders every step
+    assert r["return"] == pytest.approx(r_video["return"])     # skipping renders changes no decision
+
+
 def test_ppo_smoke_collects_updates_and_checkpoints(tmp_path):
     """Chunked PPO (2 actions per decision): the frame budget and the log count env steps."""
     from s2r.io import load_torch

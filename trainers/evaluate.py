@@ -42,6 +42,7 @@ def run_episode(env, policy, seed: int, execute_steps: int, record: bool = False
                 on_step: Callable[[dict], None] | None = None) -> dict[str, Any]:
     """One episode to the env's time limit (terminations on success are ignored, so
     success_at_end is the state at the last step). ``on_step`` sees every step's info."""
+    from s2r.envs.wrappers import render_skipped
     from s2r.trainers.batching import obs_to_batch
 
     cfg = policy.config
@@ -55,7 +56,10 @@ def run_episode(env, policy, seed: int, execute_steps: int, record: bool = False
             batch = obs_to_batch(obs, cfg.cameras, lang, depth=cfg.use_depth, unbatched=True)
             chunk = policy.act_chunk(batch)[0, :execute_steps].numpy()
             queue = list(chunk)
-        obs, reward, terminated, truncated, info = env.step(queue.pop(0))
+        action = queue.pop(0)
+        # the policy reads the next observation only when the chunk is spent (a video reads all)
+        with render_skipped(env, skip=bool(queue) and not record):
+            obs, reward, terminated, truncated, info = env.step(action)
         steps += 1
         ret += float(reward)
         success = bool(info["success"])
