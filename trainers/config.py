@@ -61,12 +61,14 @@ class BCSection:
 @dataclass
 class PPOSection:
     enabled: bool = True
-    total_frames: int = 48000            # env steps; L2 86-98 % in two runs with the goal commanded (docs/training.md)
+    total_frames: int = 96000            # env steps (docs/training.md: 48k frames in batches of 400 once fell
+                                         # from 95 to 86 % at L2; 96k in batches of 2000 went 95 -> 97.5 %)
     through_success: bool = True         # episodes run to the time limit: holding success is rewarded
-    frames_per_batch: int = 400
+    frames_per_batch: int = 2000         # 20 episodes per update: a 95 % policy fails in few of them, and
+                                         # advantages normalised over 4 episodes made PPO a random walk
     workers: int = 2                     # collector worker processes (1 torch thread each)
     epochs: int = 4
-    minibatch: int = 100
+    minibatch: int = 500
     lr: float = 3e-5                     # actor (fine-tuning: small)
     critic_lr: float = 1e-3
     critic_warmup_batches: int = 2       # first batches train the critic only
@@ -77,8 +79,8 @@ class PPOSection:
     init_log_std: float = -1.0           # log std of the exploration noise, in normalised action units
     target_kl: float = 0.05              # stop the epoch loop of a batch once approx. KL exceeds this
     bc_coef: float = 1.0                 # weight of ||actor - frozen imitation policy||², decays linearly
-    bc_decay_frames: int = 48000         # ... to 0 over this many frames (the whole run: at 12k, PPO once
-                                         # drifted from a 95 % imitation policy to 86 % at L2; docs/training.md)
+    bc_decay_frames: int = 48000         # ... to 0 over this many frames (at 12k, PPO once drifted from a
+                                         # 95 % imitation policy to 86 % at L2; docs/training.md)
     max_grad_norm: float = 0.5
     freeze_encoder: bool = True          # fine-tune fusion + head only (CPU budget)
     ckpt_every: int = 1                  # batches
