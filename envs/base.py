@@ -88,6 +88,7 @@ class S2RTabletopEnv(BaseEnv):
         # which saves the rig's render on the k-1 steps inside a committed chunk (render_skipped).
         self.render_obs = True
         self._last_cameras: dict[str, dict[str, torch.Tensor]] | None = None
+        self._render_pending = False
         kwargs.setdefault("enhanced_determinism", True)  # every reset gets a fresh episode seed
         super().__init__(*args, robot_uids=self.robot_spec.agent_uid, **kwargs)
 
@@ -268,6 +269,7 @@ class S2RTabletopEnv(BaseEnv):
     def _initialize_episode(self, env_idx: torch.Tensor, options: dict):
         self._state_cache.clear()
         self._last_cameras = None  # an episode's first observation is always rendered
+        self._render_pending = False
         seed = int(self._episode_seed[0])
         draw = sample_draw(self.level, seed)
         self._transfer.begin_episode(draw, seed)
@@ -429,16 +431,32 @@ class S2RTabletopEnv(BaseEnv):
             return -rc.get_picture("PositionSegmentation")[..., 2].astype(np.float32) / 1000.0
         return -rc.get_picture("Position")[..., 2].astype(np.float32)
 
-    def render_rig(self) -> dict[str, dict[str, torch.Tensor]]:
-        """Render only the rig's cameras and build rgb / depth (m) / intrinsic / extrinsic."""
+    def _step_action(self, action):
+        action = super()._step_action(action)
+        if self.render_obs and self._obs_mode not in ("state", "state_dict", "none"):
+            self.begin_render()  # drawn while ManiSkill's step evaluates success (get_info)
+        return action
+
+    def begin_render(self) -> None:
+        """Submit the rig's pictures without waiting for them: lavapipe draws on its own threads
+        while this thread goes on, and ``render_rig`` collects them (every camera is submitted
+        before any is read, so a stereo pair or multi-view rig is drawn back to back)."""
         for obj in self._hidden_objects:
             obj.hide_visual()
         self.scene.update_render(update_sensors=True, update_human_render_cameras=False)
+        for cam in self.rig.cameras:
+            self._sensors[cam.name].capture()
+        self._render_pending = True
+
+    def render_rig(self) -> dict[str, dict[str, torch.Tensor]]:
+        """Render only the rig's cameras (or collect the pictures ``begin_render`` submitted) and
+        build rgb / depth (m) / intrinsic / extrinsic."""
+        if not self._render_pending:
+            self.begin_render()
+        self._render_pending = False
         out: dict[str, dict[str, torch.Tensor]] = {}
         for cam in self.rig.cameras:
-            sensor = self._sensors[cam.name]
-            sensor.capture()
-            rc = sensor.camera._render_cameras[0]
+            rc = self._sensors[cam.name].camera._render_cameras[0]
             want_depth = cam.depth or (self.rig.stereo and cam.name == "left" and self.stereo_depth == "sim")
             rgb = rc.get_picture("Color")[..., :3]
             if rgb.dtype != np.uint8:  # default shader: float colour in [0, 1]

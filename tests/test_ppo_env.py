@@ -65,6 +65,17 @@ def test_execute_chunk_steps_k_actions_and_sums_their_reward(env):
     np.testing.assert_allclose(obs2["proprio"], single[5][0]["proprio"], atol=1e-6)
 
 
+def test_step_images_are_drawn_after_the_physics(env):
+    """begin_render submits a step's pictures after its physics (lavapipe draws them while success
+    is evaluated): they equal a fresh render of the state after the step."""
+    env.reset(seed=5)
+    for a in np.random.default_rng(2).uniform(-1, 1, (3, 4)).astype(np.float32):
+        obs = env.step(a)[0]
+        fresh = env.unwrapped.render_rig()
+        for cam in ("left", "right"):
+            np.testing.assert_array_equal(obs["cameras"][cam]["rgb"], fresh[cam]["rgb"][0].numpy())
+
+
 def _count_renders(env, monkeypatch) -> list:
     base, calls = env.unwrapped, []
     real = base.render_rig
