@@ -89,6 +89,8 @@ class S2RTabletopEnv(BaseEnv):
         self.render_obs = True
         self._last_cameras: dict[str, dict[str, torch.Tensor]] | None = None
         self._render_pending = False
+        self._early_reward: torch.Tensor | None = None
+        self._step_action_taken = None
         kwargs.setdefault("enhanced_determinism", True)  # every reset gets a fresh episode seed
         super().__init__(*args, robot_uids=self.robot_spec.agent_uid, **kwargs)
 
@@ -270,6 +272,7 @@ class S2RTabletopEnv(BaseEnv):
         self._state_cache.clear()
         self._last_cameras = None  # an episode's first observation is always rendered
         self._render_pending = False
+        self._early_reward = None
         seed = int(self._episode_seed[0])
         draw = sample_draw(self.level, seed)
         self._transfer.begin_episode(draw, seed)
@@ -421,6 +424,9 @@ class S2RTabletopEnv(BaseEnv):
     def _get_obs_with_sensor_data(self, info: dict, apply_texture_transforms: bool = True) -> dict:
         obs = self._common_obs(info)
         if self.render_obs or self._last_cameras is None:
+            if self._render_pending:  # the step's pictures are being drawn: its reward (which reads
+                # the state and info, not the observation) is computed meanwhile, then returned by get_reward
+                self._early_reward = super().get_reward(obs=None, action=self._step_action_taken, info=info)
             self._last_cameras = self.render_rig()
         obs["cameras"] = self._last_cameras
         return obs
@@ -435,7 +441,12 @@ class S2RTabletopEnv(BaseEnv):
         action = super()._step_action(action)
         if self.render_obs and self._obs_mode not in ("state", "state_dict", "none"):
             self.begin_render()  # drawn while ManiSkill's step evaluates success (get_info)
+            self._step_action_taken = action
         return action
+
+    def get_reward(self, obs: Any, action: torch.Tensor, info: dict):
+        early, self._early_reward = self._early_reward, None
+        return early if early is not None else super().get_reward(obs=obs, action=action, info=info)
 
     def begin_render(self) -> None:
         """Submit the rig's pictures without waiting for them: lavapipe draws on its own threads

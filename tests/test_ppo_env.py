@@ -67,11 +67,16 @@ def test_execute_chunk_steps_k_actions_and_sums_their_reward(env):
 
 def test_step_images_are_drawn_after_the_physics(env):
     """begin_render submits a step's pictures after its physics (lavapipe draws them while success
-    is evaluated): they equal a fresh render of the state after the step."""
+    and the reward are computed): they equal a fresh render of the state after the step, and the
+    reward computed meanwhile equals one computed afterwards."""
     env.reset(seed=5)
+    base = env.unwrapped
     for a in np.random.default_rng(2).uniform(-1, 1, (3, 4)).astype(np.float32):
-        obs = env.step(a)[0]
-        fresh = env.unwrapped.render_rig()
+        obs, reward, *_ = env.step(a)
+        assert base._early_reward is None                      # consumed by the step it belongs to
+        again = base.get_reward(obs=None, action=torch.as_tensor(a)[None], info=base.get_info())
+        assert reward == pytest.approx(float(again))
+        fresh = base.render_rig()
         for cam in ("left", "right"):
             np.testing.assert_array_equal(obs["cameras"][cam]["rgb"], fresh[cam]["rgb"][0].numpy())
 
