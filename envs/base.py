@@ -88,6 +88,8 @@ class S2RTabletopEnv(BaseEnv):
         # which saves the rig's render on the k-1 steps inside a committed chunk (render_skipped).
         self.render_obs = True
         self._last_cameras: dict[str, dict[str, torch.Tensor]] | None = None
+        # begin_render submits a step's pictures right after its physics; until render_rig reads
+        # them, the step computes success and its reward (kept for get_reward) on this thread
         self._render_pending = False
         self._early_reward: torch.Tensor | None = None
         self._step_action_taken = None
