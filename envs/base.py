@@ -426,9 +426,6 @@ class S2RTabletopEnv(BaseEnv):
     def _get_obs_with_sensor_data(self, info: dict, apply_texture_transforms: bool = True) -> dict:
         obs = self._common_obs(info)
         if self.render_obs or self._last_cameras is None:
-            if self._render_pending:  # the step's pictures are being drawn: its reward (which reads
-                # the state and info, not the observation) is computed meanwhile, then returned by get_reward
-                self._early_reward = super().get_reward(obs=None, action=self._step_action_taken, info=info)
             self._last_cameras = self.render_rig()
         obs["cameras"] = self._last_cameras
         return obs
@@ -445,6 +442,13 @@ class S2RTabletopEnv(BaseEnv):
             self.begin_render()  # drawn while ManiSkill's step evaluates success (get_info)
             self._step_action_taken = action
         return action
+
+    def get_info(self) -> dict:
+        info = super().get_info()
+        if self._render_pending:  # the step's pictures are being drawn: its reward (which reads the
+            # state and info, not the observation) is computed meanwhile and returned by get_reward
+            self._early_reward = super().get_reward(obs=None, action=self._step_action_taken, info=info)
+        return info
 
     def get_reward(self, obs: Any, action: torch.Tensor, info: dict):
         early, self._early_reward = self._early_reward, None
