@@ -66,6 +66,21 @@ def parse_transfer(spec: Any) -> TransferConfig:
     return TransferConfig(**{n: True for n in names})
 
 
+def split_condition(spec: str) -> tuple[str, TransferConfig]:
+    """An evaluation condition: a level, optionally with transfer groups after a ``+``.
+
+    ``"L2"`` -> (L2, none); ``"L2+actuation"`` or ``"L3+actuation,physics"`` -> the level with
+    those groups switched on (``"L2+all"``: every group). Unknown names raise the listing error."""
+    from s2r.domain_rand.levels import LEVELS
+
+    level, sep, groups = str(spec).partition("+")
+    LEVELS.get(level.strip())
+    if sep and not groups.strip():
+        raise S2RError(f"Condition {spec!r} has a '+' but no transfer group after it. Accepted: a level "
+                       f"(L0..L3), optionally +all or +a comma list of {', '.join(GROUPS)} (e.g. L2+actuation).")
+    return level.strip(), parse_transfer(groups if sep else None)
+
+
 class TransferState:
     """Per-episode transfer draw and the per-step noise it implies."""
 

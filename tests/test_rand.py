@@ -71,6 +71,20 @@ def test_transfer_parse_and_noise():
     assert st.image(img).dtype == np.uint8
 
 
+def test_evaluation_condition_is_a_level_plus_transfer_groups():
+    from s2r.domain_rand.transfer import split_condition
+
+    assert split_condition("L2") == ("L2", TransferConfig())
+    assert split_condition("L3+actuation,physics") == ("L3", TransferConfig(physics=True, actuation=True))
+    assert split_condition("L0+all") == ("L0", TransferConfig(True, True, True))
+    with pytest.raises(S2RError, match="L0"):
+        split_condition("L9+actuation")
+    with pytest.raises(S2RError, match="physics, actuation, sensor"):
+        split_condition("L2+latency")
+    with pytest.raises(S2RError, match="no transfer group"):
+        split_condition("L2+")
+
+
 def test_action_latency_delays_by_drawn_steps():
     import gymnasium as gym
 

@@ -34,6 +34,11 @@ def test_bad_overrides_are_user_errors():
         make_config("fast")
     with pytest.raises(S2RError, match="execute_steps"):
         make_config("default", ["eval.execute_steps=99"])
+    with pytest.raises(S2RError, match="transfer randomization group"):
+        make_config("default", ["ppo.transfer=latency"])
+    with pytest.raises(S2RError, match="randomization level"):
+        make_config("default", ["eval.levels=[L2,L5+actuation]"])
+    assert make_config("default", ["eval.levels=[L2,L2+actuation]"]).eval.levels == ["L2", "L2+actuation"]
 
 
 def test_imitation_and_ppo_execute_chunks():

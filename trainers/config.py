@@ -63,6 +63,8 @@ class PPOSection:
     enabled: bool = True
     total_frames: int = 96000            # env steps (docs/training.md: 48k frames in batches of 400 once fell
                                          # from 95 to 86 % at L2; 96k in batches of 2000 went 95 -> 97.5 %)
+    transfer: str = "none"               # transfer randomization while collecting (none, all, or a comma list
+                                         # of physics, actuation, sensor): PPO sees what the demos lack
     through_success: bool = True         # episodes run to the time limit: holding success is rewarded
     frames_per_batch: int = 2000         # 20 episodes per update: a 95 % policy fails in few of them, and
                                          # advantages normalised over 4 episodes made PPO a random walk
@@ -150,6 +152,11 @@ def validate(cfg: TrainConfig) -> None:
     for s in cfg.eval.stages:
         if s not in ("bc", "ppo"):
             raise S2RError(f"eval.stages: unknown stage {s!r}; accepted: bc, ppo.")
+    from s2r.domain_rand.transfer import parse_transfer, split_condition
+
+    parse_transfer(cfg.ppo.transfer)
+    for lv in cfg.eval.levels:
+        split_condition(lv)
     if cfg.ppo.frames_per_batch % cfg.ppo.minibatch:
         raise S2RError("ppo.frames_per_batch must be a multiple of ppo.minibatch.")
     for name in ("execute_steps", "bc_execute_steps"):

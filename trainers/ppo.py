@@ -70,7 +70,8 @@ def make_ppo_env(task: str, env_kwargs: dict[str, Any], rand: str, lang_table: T
                  through_success: bool = True, privileged_dim: int = 0, execute: int = 1):
     """One worker's env: the task's TorchRL env + the instruction embedding under ``lang``
     (+ ``privileged`` zero-padded to ``privileged_dim`` when tasks of different layouts share the
-    critic). ``through_success``: episodes run to the time limit, so holding the goal is rewarded."""
+    critic). ``through_success``: episodes run to the time limit, so holding the goal is rewarded.
+    ``env_kwargs["transfer"]``: transfer randomization groups (``parse_transfer``) for collection."""
     torch.set_num_threads(1)
     from torchrl.envs.transforms import UnaryTransform
 
@@ -78,7 +79,7 @@ def make_ppo_env(task: str, env_kwargs: dict[str, Any], rand: str, lang_table: T
 
     env = make_torchrl_env(task, env_kwargs["robot"], env_kwargs["cameras"], rand,
                            image_size=tuple(env_kwargs["image_size"]),
-                           control_mode=env_kwargs["control_mode"],
+                           control_mode=env_kwargs["control_mode"], transfer=env_kwargs.get("transfer"),
                            terminate_on_success=not through_success, execute_steps=execute)
     env = env.append_transform(UnaryTransform(in_keys=["instruction_id"], out_keys=["lang"],
                                               fn=LangLookup(lang_table)))

@@ -327,7 +327,7 @@ def stage_ppo(cfg: TrainConfig, run_dir: Path, logger, progress: bool) -> torch.
     dims = [int(ds.episode(0)["obs", "privileged"].shape[-1]) for ds in open_demos(run_dir)]
     priv, tasks = max(dims), list(cfg.env.tasks)
     env_cfg = dict(robot=cfg.env.robot, cameras=cfg.env.cameras, image_size=cfg.env.image_size,
-                   control_mode=cfg.env.control_mode)
+                   control_mode=cfg.env.control_mode, transfer=cfg.ppo.transfer)
     policy = train_ppo(policy, cfg.ppo, env_cfg, tasks, cfg.env.rand, ckpt, privileged_dim=priv,
                        log=lambda s, v: logger.log("ppo", s, v), progress=progress,
                        execute=cfg.eval.execute_for("ppo"))

@@ -12,7 +12,8 @@ def register(sub: argparse._SubParsersAction) -> None:
                        "(eval.md / eval.csv in the run directory).")
     p.add_argument("run", help="run directory made by `s2r train`")
     p.add_argument("--rand", action="append", metavar="LEVEL",
-                   help="level(s) to evaluate (repeatable; default: the run's eval.levels)")
+                   help="level(s) to evaluate (repeatable; default: the run's eval.levels); a level may add "
+                   "transfer randomization after a '+', e.g. L2+actuation or L3+actuation,physics")
     p.add_argument("-n", "--episodes", type=int, default=None, help="episodes per level (default 100)")
     p.add_argument("--stage", default="best", choices=["best", "bc", "ppo"], help="which policy")
     p.add_argument("--execute", type=int, default=None, help="actions executed per predicted chunk (default: the run's eval.bc_execute_steps "
@@ -31,10 +32,10 @@ def run(args: argparse.Namespace) -> int:
     run_dir = Path(args.run)
     cfg = load_run_config(run_dir)
     if args.rand:
-        from s2r.domain_rand import LEVELS
+        from s2r.domain_rand.transfer import split_condition
 
         for lv in args.rand:
-            LEVELS.get(lv)
+            split_condition(lv)
     if args.episodes is not None and args.episodes < 1:
         raise S2RError("-n must be at least 1.")
     stage = finished_stage(run_dir, args.stage)
