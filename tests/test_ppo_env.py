@@ -122,6 +122,25 @@ def test_run_episode_renders_at_decisions_only_unless_recording(env, monkeypatch
     assert r["return"] == pytest.approx(r_video["return"])     # skipping renders changes no decision
 
 
+def test_evaluation_condition_switches_transfer_randomization_on():
+    """An eval level "L0+actuation" runs the same seed with latency and action noise."""
+    from s2r.config import to_dict
+    from s2r.trainers.evaluate import EvalJob, _run_job
+
+    pol, threads = tiny_policy(), torch.get_num_threads()
+
+    def job(level: str) -> EvalJob:
+        return EvalJob("PickCube", level, [1_000_001], [], ENV, "chunk_vla", to_dict(pol.config),
+                       pol.state_dict(), 4, "", "t")
+    try:
+        clean, again, noisy = _run_job(job("L0"))[0], _run_job(job("L0"))[0], _run_job(job("L0+actuation"))[0]
+    finally:
+        torch.set_num_threads(threads)
+    assert noisy["level"] == "L0+actuation" and noisy["seed"] == clean["seed"]
+    assert again["return"] == pytest.approx(clean["return"])
+    assert noisy["return"] != pytest.approx(clean["return"], rel=1e-4)
+
+
 def test_ppo_smoke_collects_updates_and_checkpoints(tmp_path):
     """Chunked PPO (2 actions per decision): the frame budget and the log count env steps."""
     from s2r.io import load_torch
@@ -133,8 +152,9 @@ def test_ppo_smoke_collects_updates_and_checkpoints(tmp_path):
                               critic_warmup_batches=1, bc_decay_frames=40, threads=1, target_kl=10.0)
     logged = []
     ckpt = tmp_path / "ppo_last.pt"
-    train_ppo(pol, cfg, ENV, ["PickCube"], "L0", ckpt, privileged_dim=20, progress=False,
-              log=lambda f, v: logged.append((f, v)), execute=2)
+    # collected under actuation randomization (latency + action noise), as ppo.transfer=actuation does
+    train_ppo(pol, cfg, dict(ENV, transfer="actuation"), ["PickCube"], "L0", ckpt, privileged_dim=20,
+              progress=False, log=lambda f, v: logged.append((f, v)), execute=2)
     assert [f for f, _ in logged] == [20, 40]
     first, second = logged[0][1], logged[1][1]
     assert first["critic_only"] == 1.0 and second["critic_only"] == 0.0
