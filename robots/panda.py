@@ -1,7 +1,7 @@
 """Franka Emika Panda (7-DoF + parallel gripper) as the ManiSkill agent ``s2r_panda``.
 
 Kinematics, limits, inertials and collision geometry are ManiSkill's bundled ``panda_v2.urdf``
-(Franka's ``franka_description``); the visual meshes are ours, decimated ~20x
+(Franka's ``franka_description``); the visual meshes are ours, decimated ~40x (arm links) / ~20x (hand, fingers)
 (``robots/build_assets.py``), so a 128x128 CPU frame costs a few ms instead of 60-110 ms.
 """
 from __future__ import annotations
