@@ -91,7 +91,7 @@ class PPOSection:
 
 @dataclass
 class EvalSection:
-    levels: list[str] = field(default_factory=lambda: ["L0", "L1", "L2", "L3"])
+    levels: list[str] = field(default_factory=lambda: ["L0", "L1", "L2", "L3"])  # may add transfer: L2+actuation
     episodes: int = 100                  # per level
     seed_offset: int = 1_000_000         # held-out seeds: seed_offset + i, disjoint from demo seeds
     workers: int = 2
