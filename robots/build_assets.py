@@ -101,12 +101,12 @@ def _write_info(robot: str, info: dict) -> None:
 # --------------------------------------------------------------------------------------------- #
 # Franka Panda
 # --------------------------------------------------------------------------------------------- #
-PANDA_DECIMATION = 1.0 / 20.0
 # The arm links are smooth castings drawn over few pixels at 128x128 (3+ triangles per pixel at
 # 20x); lavapipe pays ~180 ns per triangle, so they keep half as many. The hand and fingers,
 # whose shading flattened visibly at 40x, stay at 20x.
-PANDA_DECIMATION_BY_MESH = {"hand.glb": 1.0 / 20.0, "finger.glb": 1.0 / 20.0}
 PANDA_LINK_DECIMATION = 1.0 / 40.0
+PANDA_HAND_DECIMATION = 1.0 / 20.0
+PANDA_HAND_MESHES = ("hand.glb", "finger.glb")
 
 
 def build_panda() -> dict:
@@ -134,11 +134,11 @@ def build_panda() -> dict:
                 if elem_name == "visual":
                     scene = trimesh.load(str(src_dir / fn), force="scene")
                     parts = []
+                    ratio = PANDA_HAND_DECIMATION if name in PANDA_HAND_MESHES else PANDA_LINK_DECIMATION
                     # dump() applies the glb node transforms, so parts sit in the link frame
                     for g in scene.dump(concatenate=False):
                         mat = g.visual.material
                         rgba = tuple(int(c) for c in mat.baseColorFactor)
-                        ratio = PANDA_DECIMATION_BY_MESH.get(name, PANDA_LINK_DECIMATION)
                         parts.append((_decimate(g, ratio), rgba,
                                       mat.metallicFactor or 0.0, mat.roughnessFactor or 0.5))
                     new = f"meshes/visual/{name}"
