@@ -4,6 +4,7 @@ and, for a policy with object points, how far its own cube / goal estimates were
 (mean |error| per axis over the episode's steps): perception failures against control failures.
 
     python bench/failure_modes.py runs/<run> [-n 100] [--rand L2] [--stage best] [--execute N]
+    python bench/failure_modes.py runs/<run> --seeds 6,80,102     # only these evaluation seeds
 
 Episodes use the evaluation seeds (1,000,000..), so the outcome of seed s matches the run's
 ``eval/<stage>/PickCube-<level>.json``. Runs in this one process (one torch thread).
@@ -61,6 +62,8 @@ def main() -> int:
     ap.add_argument("--rand", default="L2")
     ap.add_argument("--stage", default="best", choices=["best", "bc", "ppo"])
     ap.add_argument("--execute", type=int, default=None, help="actions per chunk (default: the run's for the stage)")
+    ap.add_argument("--seeds", default=None,
+                    help="comma-separated evaluation seed indices (0 = the first held-out seed) instead of -n")
     a = ap.parse_args()
     torch.set_num_threads(1)
     policy, cfg = load_policy(a.run, a.stage)
@@ -75,7 +78,13 @@ def main() -> int:
     est: dict[str, list[np.ndarray]] = {}  # per episode: mean |estimate - truth| [K, 3] cm
     gaps: dict[str, list[float]] = {}
     vecs: dict[str, list[np.ndarray]] = {}  # goal - cube at the closest approach (world frame)
-    for seed in eval_seeds(a.n, cfg.eval.seed_offset):
+    seeds = eval_seeds(a.n, cfg.eval.seed_offset)
+    if a.seeds:
+        try:
+            seeds = [cfg.eval.seed_offset + int(i) for i in a.seeds.split(",")]
+        except ValueError:
+            ap.error(f"--seeds takes comma-separated integers, got {a.seeds!r}")
+    for seed in seeds:
         trace: list[dict] = []
 
         def on_step(info: dict) -> None:
@@ -89,11 +98,13 @@ def main() -> int:
         if point_errs:
             est.setdefault(kind, []).append(np.mean(point_errs, axis=0))
         kinds[kind] += 1
+        if a.seeds:
+            print(f"  seed {seed - cfg.eval.seed_offset}: {kind}")
         closest = min(trace, key=lambda t: t["cube_to_goal"])
         gaps.setdefault(kind, []).append(closest["cube_to_goal"])
         vecs.setdefault(kind, []).append(closest["vec"])
     env.close()
-    print(f"{a.run} stage {a.stage} (execute {execute}), PickCube {a.rand}, {a.n} seeds:")
+    print(f"{a.run} stage {a.stage} (execute {execute}), PickCube {a.rand}, {len(seeds)} seeds:")
     for kind, n in kinds.most_common():
         v = 100 * np.asarray(vecs[kind])
         print(f"  {kind:28s} {n:4d}   closest cube-goal distance median {100 * np.median(gaps[kind]):.1f} cm; "

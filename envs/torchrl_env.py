@@ -45,17 +45,21 @@ class _HideNumEnvs(gym.Wrapper):
 def make_torchrl_env(task: str, robot: str = "panda", cameras: str = "stereo", rand: str = "L0", *,
                      image_size: tuple[int, int] = (128, 128), control_mode: str = "pd_ee_delta_pos",
                      seed: int | None = None, transfer: Any = None, step_count: bool = True,
-                     execute_steps: int = 1, **kw: Any):
+                     execute_steps: int = 1, seed_pool: list[int] | None = None, replay_prob: float = 0.0,
+                     **kw: Any):
     """A TorchRL env passing ``check_env_specs``; ``success`` (bool) is in every step output.
     ``execute_steps`` > 1: each step executes that many actions (``ExecuteChunk``), the action
-    being their concatenation."""
+    being their concatenation. ``seed_pool``: unseeded resets replay one of these episode seeds
+    with probability ``replay_prob`` (``SeedReplay``)."""
     from torchrl.envs import GymWrapper, RewardSum, StepCounter, TransformedEnv
 
     from s2r.envs import make_env
-    from s2r.envs.wrappers import ExecuteChunk
+    from s2r.envs.wrappers import ExecuteChunk, SeedReplay
 
     genv = make_env(task, robot, cameras, rand, image_size=image_size, control_mode=control_mode,
                     seed=None, transfer=transfer, **kw)
+    if seed_pool:
+        genv = SeedReplay(genv, seed_pool, replay_prob)
     if execute_steps > 1:
         genv = ExecuteChunk(genv, execute_steps)
     env = GymWrapper(_HideNumEnvs(genv), device="cpu")

@@ -70,6 +70,33 @@ class ExecuteChunk(gym.Wrapper):
         return obs, total, terminated, truncated, info
 
 
+class SeedReplay(gym.Wrapper):
+    """Each unseeded reset replays a seed of ``pool`` with probability ``prob`` and otherwise draws
+    a fresh episode seed, both from this wrapper's own generator (a seeded reset reseeds it and
+    uses that seed). PPO collects from the seeds its imitation policy failed on as well as new ones:
+    a 97 % policy meets its failure states in ~3 of 100 fresh episodes, too few to learn from.
+    Every reset passes an explicit seed because ManiSkill reseeds its own stream from any seed
+    given, so leaving the fresh ones to it would repeat the episodes that follow a replay."""
+
+    def __init__(self, env: gym.Env, pool: list[int], prob: float) -> None:
+        super().__init__(env)
+        if not 0.0 <= float(prob) <= 1.0:
+            raise ValueError(f"SeedReplay prob must lie in [0, 1], got {prob}")
+        self.pool = [int(s) for s in pool]
+        self.prob = float(prob)
+        self._rng = np.random.default_rng()
+        self.replayed = False  # whether the current episode is a replay
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        if seed is not None:
+            self._rng = np.random.default_rng(seed)
+            self.replayed = False
+        else:
+            self.replayed = bool(self.pool) and self._rng.random() < self.prob
+            seed = int(self._rng.choice(self.pool)) if self.replayed else int(self._rng.integers(2**31))
+        return self.env.reset(seed=seed, options=options)
+
+
 @contextlib.contextmanager
 def render_skipped(env: gym.Env, skip: bool = True):
     """Inside, the s2r env under ``env`` does not render its cameras for new observations (they

@@ -191,3 +191,37 @@ def test_ppo_two_tasks_share_one_critic(tmp_path):
     critic = load_torch(tmp_path / "ppo_last.pt")["critic"]
     first = next(v for k, v in critic.items() if k.endswith("weight"))
     assert first.shape[1] == priv + 25 + 384
+
+
+def test_seed_replay_mixes_failed_seeds_with_fresh_ones_reproducibly():
+    import gymnasium as gym
+
+    from s2r.envs.wrappers import SeedReplay
+
+    class Recorder(gym.Env):
+        observation_space = gym.spaces.Box(-1, 1, (1,))
+        action_space = gym.spaces.Box(-1, 1, (1,))
+
+        def __init__(self):
+            self.seeds = []
+
+        def reset(self, *, seed=None, options=None):
+            self.seeds.append(seed)
+            return np.zeros(1, np.float32), {}
+
+    def seeds_after(first_seed: int, n: int = 400) -> list[int]:
+        env = SeedReplay(Recorder(), pool=[11, 22, 33], prob=0.5)
+        env.reset(seed=first_seed)
+        for _ in range(n):
+            env.reset()
+        return env.unwrapped.seeds
+
+    seeds = seeds_after(7)
+    assert seeds[0] == 7 and all(s is not None for s in seeds)  # ManiSkill always gets a seed
+    replays = [s for s in seeds[1:] if s in (11, 22, 33)]
+    assert 0.4 < len(replays) / 400 < 0.6 and set(replays) == {11, 22, 33}
+    fresh = [s for s in seeds[1:] if s not in (11, 22, 33)]
+    assert len(set(fresh)) == len(fresh)  # fresh episodes do not repeat after a replay
+    assert seeds_after(7) == seeds and seeds_after(8) != seeds
+    with pytest.raises(ValueError, match="prob"):
+        SeedReplay(Recorder(), pool=[1], prob=2.0)

@@ -39,6 +39,10 @@ def test_bad_overrides_are_user_errors():
     with pytest.raises(S2RError, match="randomization level"):
         make_config("default", ["eval.levels=[L2,L5+actuation]"])
     assert make_config("default", ["eval.levels=[L2,L2+actuation]"]).eval.levels == ["L2", "L2+actuation"]
+    with pytest.raises(S2RError, match="replay_prob"):
+        make_config("default", ["ppo.replay_probe=100", "ppo.replay_prob=1.5"])
+    with pytest.raises(S2RError, match="held-out"):
+        make_config("default", ["ppo.replay_probe=100", "ppo.replay_seed_offset=1000050"])
 
 
 def test_imitation_and_ppo_execute_chunks():

@@ -65,6 +65,10 @@ class PPOSection:
                                          # from 95 to 86 % at L2; 96k in batches of 2000 went 95 -> 97.5 %)
     transfer: str = "none"               # transfer randomization while collecting (none, all, or a comma list
                                          # of physics, actuation, sensor): PPO sees what the demos lack
+    replay_probe: int = 0                # before PPO, run the imitation policy on this many training seeds;
+                                         # PPO then replays the seeds it failed on (0 = off)
+    replay_prob: float = 0.5             # share of PPO episodes that replay a failed seed
+    replay_seed_offset: int = 2_000_000  # probe seeds: offset + i (disjoint from demo and eval seeds)
     through_success: bool = True         # episodes run to the time limit: holding success is rewarded
     frames_per_batch: int = 2000         # 20 episodes per update: a 95 % policy fails in few of them, and
                                          # advantages normalised over 4 episodes made PPO a random walk
@@ -157,6 +161,13 @@ def validate(cfg: TrainConfig) -> None:
     parse_transfer(cfg.ppo.transfer)
     for lv in cfg.eval.levels:
         split_condition(lv)
+    if not 0.0 <= cfg.ppo.replay_prob <= 1.0 or cfg.ppo.replay_probe < 0:
+        raise S2RError(f"ppo.replay_prob must lie in [0, 1] and ppo.replay_probe be >= 0, got "
+                       f"{cfg.ppo.replay_prob} and {cfg.ppo.replay_probe}.")
+    if cfg.ppo.replay_probe and abs(cfg.ppo.replay_seed_offset - cfg.eval.seed_offset) < max(
+            cfg.ppo.replay_probe, cfg.eval.episodes):
+        raise S2RError(f"ppo.replay_seed_offset ({cfg.ppo.replay_seed_offset}) overlaps the evaluation "
+                       f"seeds (eval.seed_offset {cfg.eval.seed_offset}): PPO would train on held-out episodes.")
     if cfg.ppo.frames_per_batch % cfg.ppo.minibatch:
         raise S2RError("ppo.frames_per_batch must be a multiple of ppo.minibatch.")
     for name in ("execute_steps", "bc_execute_steps"):

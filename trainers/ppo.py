@@ -71,7 +71,8 @@ def make_ppo_env(task: str, env_kwargs: dict[str, Any], rand: str, lang_table: T
     """One worker's env: the task's TorchRL env + the instruction embedding under ``lang``
     (+ ``privileged`` zero-padded to ``privileged_dim`` when tasks of different layouts share the
     critic). ``through_success``: episodes run to the time limit, so holding the goal is rewarded.
-    ``env_kwargs["transfer"]``: transfer randomization groups (``parse_transfer``) for collection."""
+    ``env_kwargs["transfer"]``: transfer randomization groups (``parse_transfer``) for collection;
+    ``env_kwargs["seed_pool"]`` / ``["replay_prob"]``: episode seeds to replay (``SeedReplay``)."""
     torch.set_num_threads(1)
     from torchrl.envs.transforms import UnaryTransform
 
@@ -80,7 +81,8 @@ def make_ppo_env(task: str, env_kwargs: dict[str, Any], rand: str, lang_table: T
     env = make_torchrl_env(task, env_kwargs["robot"], env_kwargs["cameras"], rand,
                            image_size=tuple(env_kwargs["image_size"]),
                            control_mode=env_kwargs["control_mode"], transfer=env_kwargs.get("transfer"),
-                           terminate_on_success=not through_success, execute_steps=execute)
+                           terminate_on_success=not through_success, execute_steps=execute,
+                           seed_pool=env_kwargs.get("seed_pool"), replay_prob=env_kwargs.get("replay_prob", 0.0))
     env = env.append_transform(UnaryTransform(in_keys=["instruction_id"], out_keys=["lang"],
                                               fn=LangLookup(lang_table)))
     own = int(env.observation_spec["privileged"].shape[-1])

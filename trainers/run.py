@@ -21,6 +21,7 @@ import time
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import torch
 
 from s2r.config import load, save, to_dict
@@ -259,6 +260,29 @@ def stage_bc(cfg: TrainConfig, run_dir: Path, logger, progress: bool) -> torch.n
     return ema
 
 
+def replay_pool(cfg: TrainConfig, run_dir: Path, policy: torch.nn.Module, name: str, progress: bool) -> list[int]:
+    """Training seeds on which the imitation policy does not end in success, found by running it on
+    ``ppo.replay_probe`` seeds from ``ppo.replay_seed_offset`` at the training level (once per run:
+    ``ppo_replay.json``). With one task, its seeds; with several, each task's failures are pooled
+    (a seed replays in whichever task a worker runs)."""
+    from s2r.trainers.evaluate import evaluate_policy
+
+    path = run_dir / "ppo_replay.json"
+    if path.is_file():
+        return json.loads(path.read_text())["seeds"]
+    results = evaluate_policy(policy, name, tasks=cfg.env.tasks, levels=[cfg.env.rand], episodes=cfg.ppo.replay_probe,
+                              env=dict(robot=cfg.env.robot, cameras=cfg.env.cameras, image_size=cfg.env.image_size,
+                                       control_mode=cfg.env.control_mode),
+                              seed_offset=cfg.ppo.replay_seed_offset, workers=cfg.eval.workers,
+                              execute_steps=min(cfg.eval.execute_for("bc"), policy.config.chunk),
+                              video_dir=run_dir / "videos", videos=0, video_level=cfg.env.rand, tag="probe",
+                              progress=progress)
+    seeds = sorted({int(r["seed"]) for r in results if not r["success_at_end"]})
+    write_json_atomic(path, {"probe": cfg.ppo.replay_probe, "level": cfg.env.rand, "seeds": seeds,
+                             "success_at_end": float(np.mean([r["success_at_end"] for r in results]))})
+    return seeds
+
+
 def stage_eval(cfg: TrainConfig, run_dir: Path, stage: str, logger, progress: bool,
                levels: list[str] | None = None, episodes: int | None = None, tag: str | None = None) -> list[dict]:
     """Evaluate checkpoints/<stage>.pt; per-(task, level) results land in eval/<tag>/ as they finish."""
@@ -328,6 +352,8 @@ def stage_ppo(cfg: TrainConfig, run_dir: Path, logger, progress: bool) -> torch.
     priv, tasks = max(dims), list(cfg.env.tasks)
     env_cfg = dict(robot=cfg.env.robot, cameras=cfg.env.cameras, image_size=cfg.env.image_size,
                    control_mode=cfg.env.control_mode, transfer=cfg.ppo.transfer)
+    if cfg.ppo.replay_probe:
+        env_cfg.update(seed_pool=replay_pool(cfg, run_dir, policy, name, progress), replay_prob=cfg.ppo.replay_prob)
     policy = train_ppo(policy, cfg.ppo, env_cfg, tasks, cfg.env.rand, ckpt, privileged_dim=priv,
                        log=lambda s, v: logger.log("ppo", s, v), progress=progress,
                        execute=cfg.eval.execute_for("ppo"))
