@@ -183,7 +183,9 @@ def test_ppo_two_tasks_share_one_critic(tmp_path):
     cfg = dataclasses.replace(PPOSection(), total_frames=40, frames_per_batch=20, minibatch=10, epochs=1,
                               workers=2, critic_warmup_batches=1, bc_decay_frames=40, threads=1, target_kl=10.0)
     logged = []
-    train_ppo(pol, cfg, ENV, ["PickCube", "PushCube"], "L0", tmp_path / "ppo_last.pt", privileged_dim=priv,
+    # and with seed replay switched on (as ppo.replay_probe does): the workers' resets go through it
+    train_ppo(pol, cfg, dict(ENV, seed_pool=[5, 6], replay_prob=0.5), ["PickCube", "PushCube"], "L0",
+              tmp_path / "ppo_last.pt", privileged_dim=priv,
               progress=False, log=lambda f, v: logged.append((f, v)))
     assert [f for f, _ in logged] == [20, 40] and np.isfinite(logged[-1][1]["loss_critic"])
     from s2r.io import load_torch
@@ -225,3 +227,19 @@ def test_seed_replay_mixes_failed_seeds_with_fresh_ones_reproducibly():
     assert seeds_after(7) == seeds and seeds_after(8) != seeds
     with pytest.raises(ValueError, match="prob"):
         SeedReplay(Recorder(), pool=[1], prob=2.0)
+
+
+def test_torchrl_env_with_a_seed_pool_replays_its_episodes():
+    from s2r.envs.torchrl_env import make_torchrl_env
+
+    def first_states(pool: list[int], resets: int = 2) -> list[torch.Tensor]:
+        env = make_torchrl_env("PickCube", "panda", "front", "L2", image_size=(32, 32), seed_pool=pool,
+                               replay_prob=1.0)
+        try:
+            return [env.reset()["privileged"].clone() for _ in range(resets)]
+        finally:
+            env.close()
+
+    a = first_states([123])
+    assert torch.equal(a[0], a[1])                     # every episode replays seed 123
+    assert not torch.equal(a[0], first_states([124], 1)[0])
