@@ -154,7 +154,8 @@ class StructuredLightNoise:
         import cv2
 
         # float32 throughout and in place (~20 % cheaper per frame than the plain expression
-        # form); the two image-sized draws are slices of pre-drawn blocks (noise_block)
+        # form); the two image-sized draws are slices of pre-drawn blocks (noise_block); every
+        # dropout folds into one keep mask applied once (np.putmask cost ~55 us per call)
         z = np.asarray(depth, dtype=np.float32)
         valid = (z > self.min_depth) & (z < self.max_depth)
         scale = z.shape[1] / 128.0
@@ -168,9 +169,6 @@ class StructuredLightNoise:
         disp *= self.subpixel
         keep = disp > 0
         keep &= valid
-        np.maximum(disp, 1e-6, out=disp)
-        out = np.divide(fb, disp, out=disp)
-        out *= keep
         # edges: max neighbour jump (3x3 dilate minus erode) above threshold
         k3 = np.ones((3, 3), np.uint8)
         jump = cv2.dilate(z, k3)
@@ -178,10 +176,13 @@ class StructuredLightNoise:
         u = noise_block(z.shape, rng, "uniform")  # one draw serves dropout and holes
         drop = jump > self.edge_threshold
         drop &= u < self.edge_dropout
-        np.putmask(out, drop, 0.0)
+        np.greater(keep, drop, out=keep)  # keep and not dropped
         holes = (u > 1.0 - self.hole_fraction).view(np.uint8)
         if holes.any():
-            np.putmask(out, cv2.dilate(holes, np.ones((2, 2), np.uint8)).view(bool), 0.0)
+            np.greater(keep, cv2.dilate(holes, np.ones((2, 2), np.uint8)).view(bool), out=keep)
+        np.maximum(disp, 1e-6, out=disp)
+        out = np.divide(fb, disp, out=disp)
+        out *= keep
         return out
 
 
