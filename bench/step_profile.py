@@ -4,6 +4,11 @@ time of each component's entry point, in ms per step.
     python bench/step_profile.py --obs state --steps 200      # no rendering
     python bench/step_profile.py --obs front --steps 200      # front RGB-D + depth noise
     python bench/step_profile.py --obs front --top 25         # also the raw cProfile table
+    python bench/step_profile.py --obs state --idle-ms 1.3    # the thread sleeps after each step
+
+``--idle-ms`` sleeps after every step, outside the timing, as the ``front`` step's thread blocks
+while lavapipe draws: on this VM a thread that blocked comes back slower (colder caches, a vCPU
+that halted), which the main-thread CPU per step shows.
 
 Components overlap only where noted (``controller`` includes ``ik``; ``render`` includes ``depth
 noise``). cProfile adds per-call overhead, so pure-Python parts read larger than they run; the
@@ -62,6 +67,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--steps", type=int, default=200)
     ap.add_argument("--size", type=int, default=128)
     ap.add_argument("--top", type=int, default=0, help="also print the N most expensive functions (tottime)")
+    ap.add_argument("--idle-ms", type=float, default=0.0, help="sleep this long after every step (not timed)")
     args = ap.parse_args(argv)
 
     import numpy as np
@@ -78,25 +84,34 @@ def main(argv: list[str] | None = None) -> int:
     space = env.unwrapped.single_action_space
     rng = np.random.default_rng(0)
 
-    def run(n: int) -> None:
+    def run(n: int) -> tuple[float, float]:
+        """(wall, main-thread CPU) seconds of n steps, the idle sleeps excluded."""
+        wall = cpu = 0.0
         for _ in range(n):
+            t, c = time.perf_counter(), time.thread_time()
             _, _, term, trunc, _ = env.step(rng.uniform(space.low, space.high).astype(np.float32))
             if term or trunc:
                 env.reset()
+            wall, cpu = wall + time.perf_counter() - t, cpu + time.thread_time() - c
+            if args.idle_ms > 0:
+                time.sleep(args.idle_ms / 1000)
+        return wall, cpu
 
     run(10)
-    t = time.perf_counter()
-    run(args.steps)
-    rate = args.steps / (time.perf_counter() - t)
+    wall, cpu = run(args.steps)
+    rate = args.steps / wall
     prof = cProfile.Profile()
     prof.enable()
     run(args.steps)
     prof.disable()
     env.close()
     stats = pstats.Stats(prof)
-    total = stats.total_tt
+    slept = sum(v[2] for k, v in stats.stats.items() if k[2] == "<built-in method time.sleep>")
+    total = stats.total_tt - slept
     print(f"{args.task} {args.robot} {args.obs} {args.rand} {args.control}: unprofiled {rate:.1f} steps/s "
-          f"({1000 / rate:.2f} ms/step); profiled {1000 * total / args.steps:.2f} ms/step")
+          f"({1000 / rate:.2f} ms/step, main thread CPU {1000 * cpu / args.steps:.2f} ms/step"
+          f"{f', {args.idle_ms:g} ms idle after each' if args.idle_ms else ''}); "
+          f"profiled {1000 * total / args.steps:.2f} ms/step")
     for label, suffix, name in COMPONENTS:
         s = _cumulative(stats, suffix, name)
         print(f"  {label:40} {1000 * s / args.steps:7.3f} ms/step  {100 * s / total:5.1f} %")
