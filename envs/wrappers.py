@@ -85,15 +85,14 @@ class SeedReplay(gym.Wrapper):
         self.pool = [int(s) for s in pool]
         self.prob = float(prob)
         self._rng = np.random.default_rng()
-        self.replayed = False  # whether the current episode is a replay
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         if seed is not None:
             self._rng = np.random.default_rng(seed)
-            self.replayed = False
+        elif self.pool and self._rng.random() < self.prob:
+            seed = int(self._rng.choice(self.pool))
         else:
-            self.replayed = bool(self.pool) and self._rng.random() < self.prob
-            seed = int(self._rng.choice(self.pool)) if self.replayed else int(self._rng.integers(2**31))
+            seed = int(self._rng.integers(2**31))
         return self.env.reset(seed=seed, options=options)
 
 

@@ -164,8 +164,9 @@ def validate(cfg: TrainConfig) -> None:
     if not 0.0 <= cfg.ppo.replay_prob <= 1.0 or cfg.ppo.replay_probe < 0:
         raise S2RError(f"ppo.replay_prob must lie in [0, 1] and ppo.replay_probe be >= 0, got "
                        f"{cfg.ppo.replay_prob} and {cfg.ppo.replay_probe}.")
-    if cfg.ppo.replay_probe and abs(cfg.ppo.replay_seed_offset - cfg.eval.seed_offset) < max(
-            cfg.ppo.replay_probe, cfg.eval.episodes):
+    probe = range(cfg.ppo.replay_seed_offset, cfg.ppo.replay_seed_offset + cfg.ppo.replay_probe)
+    held_out = range(cfg.eval.seed_offset, cfg.eval.seed_offset + cfg.eval.episodes)
+    if cfg.ppo.replay_probe and probe.start < held_out.stop and held_out.start < probe.stop:
         raise S2RError(f"ppo.replay_seed_offset ({cfg.ppo.replay_seed_offset}) overlaps the evaluation "
                        f"seeds (eval.seed_offset {cfg.eval.seed_offset}): PPO would train on held-out episodes.")
     if cfg.ppo.frames_per_batch % cfg.ppo.minibatch:
