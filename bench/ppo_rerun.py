@@ -47,8 +47,7 @@ def main(argv: list[str] | None = None) -> int:
     tmp = a.dest.with_name(a.dest.name + ".partial")
     shutil.rmtree(tmp, ignore_errors=True)
     (tmp / "checkpoints").mkdir(parents=True)
-    for name in ("demos.json",):
-        shutil.copy(a.src / name, tmp / name)
+    shutil.copy(a.src / "demos.json", tmp / "demos.json")
     for name in ("bc.pt", "bc_last.pt"):
         if (a.src / "checkpoints" / name).is_file():
             shutil.copy(a.src / "checkpoints" / name, tmp / "checkpoints" / name)

@@ -21,7 +21,6 @@ import time
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 import torch
 
 from s2r.config import load, save, to_dict
@@ -260,6 +259,12 @@ def stage_bc(cfg: TrainConfig, run_dir: Path, logger, progress: bool) -> torch.n
     return ema
 
 
+def env_kwargs(cfg: TrainConfig) -> dict[str, Any]:
+    """What evaluation and PPO workers need to build the run's env (besides task and level)."""
+    return dict(robot=cfg.env.robot, cameras=cfg.env.cameras, image_size=cfg.env.image_size,
+                control_mode=cfg.env.control_mode)
+
+
 def replay_pool(cfg: TrainConfig, run_dir: Path, policy: torch.nn.Module, name: str, progress: bool) -> list[int]:
     """Training seeds on which the imitation policy does not end in success, found by running it on
     ``ppo.replay_probe`` seeds from ``ppo.replay_seed_offset`` at the training level (once per run:
@@ -271,15 +276,14 @@ def replay_pool(cfg: TrainConfig, run_dir: Path, policy: torch.nn.Module, name: 
     if path.is_file():
         return json.loads(path.read_text())["seeds"]
     results = evaluate_policy(policy, name, tasks=cfg.env.tasks, levels=[cfg.env.rand], episodes=cfg.ppo.replay_probe,
-                              env=dict(robot=cfg.env.robot, cameras=cfg.env.cameras, image_size=cfg.env.image_size,
-                                       control_mode=cfg.env.control_mode),
+                              env=env_kwargs(cfg),
                               seed_offset=cfg.ppo.replay_seed_offset, workers=cfg.eval.workers,
                               execute_steps=min(cfg.eval.execute_for("bc"), policy.config.chunk),
                               video_dir=run_dir / "videos", videos=0, video_level=cfg.env.rand, tag="probe",
                               progress=progress)
     seeds = sorted({int(r["seed"]) for r in results if not r["success_at_end"]})
     write_json_atomic(path, {"probe": cfg.ppo.replay_probe, "level": cfg.env.rand, "seeds": seeds,
-                             "success_at_end": float(np.mean([r["success_at_end"] for r in results]))})
+                             "success_at_end": sum(r["success_at_end"] for r in results) / len(results)})
     return seeds
 
 
@@ -309,8 +313,7 @@ def stage_eval(cfg: TrainConfig, run_dir: Path, stage: str, logger, progress: bo
         logger.log(f"eval_{tag}", 0, {f"{level}/success_once": so, f"{level}/success_at_end": se})
 
     evaluate_policy(policy, name, tasks=cfg.env.tasks, levels=levels, episodes=episodes,
-                    env=dict(robot=cfg.env.robot, cameras=cfg.env.cameras, image_size=cfg.env.image_size,
-                             control_mode=cfg.env.control_mode),
+                    env=env_kwargs(cfg),
                     seed_offset=cfg.eval.seed_offset, workers=cfg.eval.workers, execute_steps=execute,
                     video_dir=run_dir / "videos", videos=cfg.eval.videos, video_level=cfg.env.rand,
                     tag=tag, progress=progress, on_level_done=done, skip=skip)
@@ -350,8 +353,7 @@ def stage_ppo(cfg: TrainConfig, run_dir: Path, logger, progress: bool) -> torch.
     # to the longest, and the instruction embedding (also a critic input) tells the tasks apart.
     dims = [int(ds.episode(0)["obs", "privileged"].shape[-1]) for ds in open_demos(run_dir)]
     priv, tasks = max(dims), list(cfg.env.tasks)
-    env_cfg = dict(robot=cfg.env.robot, cameras=cfg.env.cameras, image_size=cfg.env.image_size,
-                   control_mode=cfg.env.control_mode, transfer=cfg.ppo.transfer)
+    env_cfg = dict(env_kwargs(cfg), transfer=cfg.ppo.transfer)
     if cfg.ppo.replay_probe:
         env_cfg.update(seed_pool=replay_pool(cfg, run_dir, policy, name, progress), replay_prob=cfg.ppo.replay_prob)
     policy = train_ppo(policy, cfg.ppo, env_cfg, tasks, cfg.env.rand, ckpt, privileged_dim=priv,
