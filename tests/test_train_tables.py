@@ -1,7 +1,7 @@
 """Evaluation tables, metrics rewind and held-out seeds."""
 from __future__ import annotations
 
-from s2r.trainers.evaluate import eval_seeds, summarize, table_csv, table_markdown
+from s2r.trainers.evaluate import eval_seeds, paired_markdown, paired_rows, summarize, table_csv, table_markdown
 from s2r.trainers.metrics import MetricsLogger, read_metrics
 
 
@@ -15,6 +15,23 @@ def test_summary_table_per_stage_task_level():
     md = table_markdown(rows)
     assert "| bc | PickCube | L2 | 4 | 75.0% | 50.0% |" in md
     assert table_csv(rows).splitlines()[1].startswith("bc,PickCube,L2,4,0.75,0.5")
+
+
+def test_paired_comparison_counts_fixed_and_broken_seeds():
+    def ep(stage, seed, ok, level="L2"):
+        return dict(stage=stage, task="PickCube", level=level, seed=seed, success_once=ok, success_at_end=ok)
+
+    bc = [True] * 90 + [False] * 10
+    ppo = [True] * 88 + [False, False] + [True] * 9 + [False]      # broke seeds 88-89, fixed 90-98
+    res = [ep("bc", s, ok) for s, ok in enumerate(bc)] + [ep("ppo", s, ok) for s, ok in enumerate(ppo)]
+    res += [ep("ppo", 500, True)]                                   # a seed bc never ran: not paired
+    res += [ep("bc", s, True, level="L3") for s in range(5)]        # no ppo at L3: no row
+    (row,) = paired_rows(res)
+    assert (row["seeds"], row["fixed"], row["broke"], row["bc"], row["ppo"]) == (100, 9, 2, 0.90, 0.97)
+    assert 0.06 < row["p"] < 0.07                                   # 2-sided binomial, 9 of 11 at 1/2
+    same = paired_rows([ep("bc", s, ok) for s, ok in enumerate(bc)] + [ep("ppo", s, ok) for s, ok in enumerate(bc)])
+    assert (same[0]["fixed"], same[0]["broke"], same[0]["p"]) == (0, 0, 1.0)
+    assert "| PickCube | L2 | success_once | 100 | 90.0% | 97.0% | 9 | 2 | 0.07 |" in paired_markdown([row])
 
 
 def test_eval_seeds_are_disjoint_from_demo_seeds():

@@ -206,6 +206,43 @@ def table_markdown(rows: list[dict[str, Any]]) -> str:
     return "\n".join(lines) + "\n"
 
 
+def paired_rows(results: list[dict[str, Any]], base: str = "bc", new: str = "ppo",
+                metric: str = "success_once") -> list[dict[str, Any]]:
+    """``new`` against ``base`` on the seeds both ran, per (task, level): how many episodes ``new``
+    fixed (base failed, new succeeded) and broke, and the exact two-sided McNemar p-value (a binomial
+    test on the discordant seeds). Why: at 97 % success, 400 seeds differ by a few episodes, and a
+    table of two rates cannot tell a gain from noise."""
+    from scipy.stats import binomtest
+
+    by: dict[tuple[str, str, str], dict[int, bool]] = {}
+    for r in results:
+        by.setdefault((r["stage"], r["task"], r["level"]), {})[int(r["seed"])] = bool(r[metric])
+    out = []
+    for (stage, task, level), b in sorted(by.items()):
+        n_ = by.get((new, task, level))
+        if stage != base or n_ is None:
+            continue
+        seeds = sorted(set(b) & set(n_))
+        fixed = sum(1 for s in seeds if n_[s] and not b[s])
+        broke = sum(1 for s in seeds if b[s] and not n_[s])
+        p = binomtest(fixed, fixed + broke).pvalue if fixed + broke else 1.0
+        out.append({"task": task, "level": level, "metric": metric, "seeds": len(seeds),
+                    base: float(np.mean([b[s] for s in seeds])) if seeds else float("nan"),
+                    new: float(np.mean([n_[s] for s in seeds])) if seeds else float("nan"),
+                    "fixed": fixed, "broke": broke, "p": float(p)})
+    return out
+
+
+def paired_markdown(rows: list[dict[str, Any]], base: str = "bc", new: str = "ppo") -> str:
+    lines = [f"{new} against {base} on the same seeds (fixed: {base} failed, {new} succeeded; p: exact "
+             "McNemar test)", "",
+             f"| task | level | metric | seeds | {base} | {new} | fixed | broke | p |", "|---|---|---|---|---|---|---|---|---|"]
+    for r in rows:
+        lines.append(f"| {r['task']} | {r['level']} | {r['metric']} | {r['seeds']} | {r[base]:.1%} | "
+                     f"{r[new]:.1%} | {r['fixed']} | {r['broke']} | {r['p']:.2f} |")
+    return "\n".join(lines) + "\n"
+
+
 def table_csv(rows: list[dict[str, Any]]) -> str:
     keys = ["stage", "task", "level", "episodes", "success_once", "success_at_end", "return"]
     return "\n".join([",".join(keys)] + [",".join(str(r[k]) for k in keys) for r in rows]) + "\n"

@@ -328,7 +328,7 @@ def stage_eval(cfg: TrainConfig, run_dir: Path, stage: str, logger, progress: bo
 
 def write_tables(run_dir: Path) -> list[dict]:
     """eval.csv / eval.md from every finished (stage, task, level) under eval/."""
-    from s2r.trainers.evaluate import summarize, table_csv, table_markdown
+    from s2r.trainers.evaluate import paired_markdown, paired_rows, summarize, table_csv, table_markdown
 
     results = []
     for stage_dir in sorted((run_dir / "eval").glob("*")):
@@ -338,7 +338,9 @@ def write_tables(run_dir: Path) -> list[dict]:
                         for r in json.loads(f.read_text())["results"]]
     rows = summarize(results)
     write_text_atomic(run_dir / "eval.csv", table_csv(rows))
-    write_text_atomic(run_dir / "eval.md", table_markdown(rows))
+    paired = [r for m in ("success_once", "success_at_end") for r in paired_rows(results, metric=m)]
+    md = table_markdown(rows) + (("\n" + paired_markdown(paired)) if paired else "")
+    write_text_atomic(run_dir / "eval.md", md)
     return rows
 
 
