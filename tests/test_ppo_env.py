@@ -243,3 +243,23 @@ def test_torchrl_env_with_a_seed_pool_replays_its_episodes():
     a = first_states([123])
     assert torch.equal(a[0], a[1])                     # every episode replays seed 123
     assert not torch.equal(a[0], first_states([124], 1)[0])
+
+
+@pytest.mark.parametrize("reward", ["normalized_dense", "sparse"])
+def test_ppo_env_collects_the_configured_reward(reward):
+    """ppo.reward reaches the workers' envs: the shaped reward is positive on every step (its reach
+    term), the sparse one is 1 exactly on the steps in success (none here, with random actions)."""
+    from s2r.trainers.ppo import instruction_table, make_ppo_env
+
+    env = make_ppo_env("PickCube", dict(ENV, cameras="front", image_size=[32, 32], reward_mode=reward), "L0",
+                       instruction_table("PickCube"))
+    try:
+        env.set_seed(0)
+        td = env.rollout(5)
+        r, success = td["next", "reward"].reshape(-1), td["next", "success"].reshape(-1).float()
+        if reward == "sparse":
+            assert torch.equal(r, success)
+        else:
+            assert bool((r > 0).all()) and bool((r <= 1).all())
+    finally:
+        env.close()

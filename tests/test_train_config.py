@@ -43,6 +43,9 @@ def test_bad_overrides_are_user_errors():
         make_config("default", ["ppo.replay_probe=100", "ppo.replay_prob=1.5"])
     with pytest.raises(S2RError, match="held-out"):
         make_config("default", ["ppo.replay_probe=100", "ppo.replay_seed_offset=1000050"])
+    with pytest.raises(S2RError, match="ppo.reward: unknown reward 'success'; accepted: normalized_dense, sparse"):
+        make_config("default", ["ppo.reward=success"])
+    assert make_config("default", ["ppo.reward=sparse"]).ppo.reward == "sparse"
 
 
 def test_imitation_and_ppo_execute_chunks():

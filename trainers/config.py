@@ -69,6 +69,8 @@ class PPOSection:
                                          # PPO then replays the seeds it failed on (0 = off)
     replay_prob: float = 0.5             # share of PPO episodes that replay a failed seed
     replay_seed_offset: int = 2_000_000  # probe seeds: offset + i (disjoint from demo and eval seeds)
+    reward: str = "normalized_dense"     # what PPO maximises: ManiSkill's shaped reward / 5, or "sparse"
+                                         # (1 per step in success): the evaluated metric, no shaping to trade for
     through_success: bool = True         # episodes run to the time limit: holding success is rewarded
     frames_per_batch: int = 2000         # 20 episodes per update: a 95 % policy fails in few of them, and
                                          # advantages normalised over 4 episodes made PPO a random walk
@@ -131,6 +133,7 @@ QUICK = [
     "eval.episodes=4", "eval.videos=1",
 ]
 PRESETS = {"default": [], "quick": QUICK}
+PPO_REWARDS = ("normalized_dense", "sparse")
 
 
 def make_config(preset: str = "default", overrides: list[str] | None = None, **env: Any) -> TrainConfig:
@@ -159,6 +162,10 @@ def validate(cfg: TrainConfig) -> None:
     from s2r.domain_rand.transfer import parse_transfer, split_condition
 
     parse_transfer(cfg.ppo.transfer)
+    if cfg.ppo.reward not in PPO_REWARDS:
+        raise S2RError(f"ppo.reward: unknown reward {cfg.ppo.reward!r}; accepted: {', '.join(PPO_REWARDS)} "
+                       "(normalized_dense: ManiSkill's shaped reward divided by its maximum; sparse: 1 per step "
+                       "in success, -1 per step in a failure state).")
     for lv in cfg.eval.levels:
         split_condition(lv)
     if not 0.0 <= cfg.ppo.replay_prob <= 1.0 or cfg.ppo.replay_probe < 0:

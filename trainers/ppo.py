@@ -72,7 +72,8 @@ def make_ppo_env(task: str, env_kwargs: dict[str, Any], rand: str, lang_table: T
     (+ ``privileged`` zero-padded to ``privileged_dim`` when tasks of different layouts share the
     critic). ``through_success``: episodes run to the time limit, so holding the goal is rewarded.
     ``env_kwargs["transfer"]``: transfer randomization groups (``parse_transfer``) for collection;
-    ``env_kwargs["seed_pool"]`` / ``["replay_prob"]``: episode seeds to replay (``SeedReplay``)."""
+    ``env_kwargs["seed_pool"]`` / ``["replay_prob"]``: episode seeds to replay (``SeedReplay``);
+    ``env_kwargs["reward_mode"]``: the reward PPO maximises (ManiSkill's reward modes)."""
     torch.set_num_threads(1)
     from torchrl.envs.transforms import UnaryTransform
 
@@ -82,7 +83,8 @@ def make_ppo_env(task: str, env_kwargs: dict[str, Any], rand: str, lang_table: T
                            image_size=tuple(env_kwargs["image_size"]),
                            control_mode=env_kwargs["control_mode"], transfer=env_kwargs.get("transfer"),
                            terminate_on_success=not through_success, execute_steps=execute,
-                           seed_pool=env_kwargs.get("seed_pool"), replay_prob=env_kwargs.get("replay_prob", 0.0))
+                           seed_pool=env_kwargs.get("seed_pool"), replay_prob=env_kwargs.get("replay_prob", 0.0),
+                           reward_mode=env_kwargs.get("reward_mode", "normalized_dense"))
     env = env.append_transform(UnaryTransform(in_keys=["instruction_id"], out_keys=["lang"],
                                               fn=LangLookup(lang_table)))
     own = int(env.observation_spec["privileged"].shape[-1])
