@@ -5,6 +5,7 @@ needs no simulator; the PPO/eval stages with the simulator are covered in test_p
 from __future__ import annotations
 
 import csv
+import json
 import os
 import signal
 import subprocess
@@ -116,3 +117,10 @@ def test_kill9_during_ppo_then_resume(tmp_path):
     with open(run_dir / "metrics.csv") as f:
         frames = [int(r["step"]) for r in csv.DictReader(f) if r["stage"] == "ppo" and r["name"] == "reward_mean"]
     assert frames == list(range(20, 201, 20))                   # one row per batch, none lost or doubled
+    # the quick preset's selection ran both policies on 4 validation seeds; "best" loads its choice
+    sel = json.loads((run_dir / "selection.json").read_text())
+    assert sel["episodes"] == 4 and set(sel["stages"]) == {"bc", "ppo"}
+    assert sel["stages"]["bc"]["episodes"] == 4 and sel["stages"]["ppo"]["episodes"] == 4
+    from s2r.trainers.run import finished_stage
+
+    assert finished_stage(run_dir) == sel["chosen"]

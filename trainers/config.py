@@ -106,6 +106,8 @@ class EvalSection:
     bc_execute_steps: int = 4            # imitation policy: commit to this many actions of each chunk
     # (as ACT executes chunks: re-planning every step, the first action at the cube stays "open"
     # and the arm stalls; 20 L2 seeds: 0 % success at 1, 55 % at 4, 40 % at 8, 45 % at 16)
+    select_episodes: int = 200           # validation seeds per task choosing the shipped policy (0 = PPO if it ran)
+    select_seed_offset: int = 3_000_000  # validation seeds: offset + i (disjoint from demo, eval, probe seeds)
     videos: int = 3                      # rollout mp4s per evaluated stage (at the training level)
     stages: list[str] = field(default_factory=lambda: ["bc", "ppo"])
 
@@ -130,7 +132,7 @@ QUICK = [
     "demos.episodes=6", "bc.steps=150", "bc.batch_size=16", "bc.warmup_steps=20", "bc.ckpt_every=50",
     "bc.log_every=10", "ppo.total_frames=200", "ppo.frames_per_batch=100", "ppo.minibatch=20",
     "ppo.epochs=2", "ppo.critic_warmup_batches=1", "ppo.bc_decay_frames=200",
-    "eval.episodes=4", "eval.videos=1",
+    "eval.episodes=4", "eval.videos=1", "eval.select_episodes=4",
 ]
 PRESETS = {"default": [], "quick": QUICK}
 PPO_REWARDS = ("normalized_dense", "sparse")
@@ -153,6 +155,22 @@ def make_config(preset: str = "default", overrides: list[str] | None = None, **e
     return cfg
 
 
+def _check_seed_ranges(cfg: TrainConfig) -> None:
+    """Held-out evaluation, PPO's replay probe and the validation seeds must not share a seed:
+    PPO would train on held-out episodes, or the shipped policy be chosen on them."""
+    ranges = {"eval.seed_offset": (cfg.eval.seed_offset, cfg.eval.episodes),
+              "ppo.replay_seed_offset": (cfg.ppo.replay_seed_offset, cfg.ppo.replay_probe),
+              "eval.select_seed_offset": (cfg.eval.select_seed_offset, cfg.eval.select_episodes)}
+    names = [k for k, (_, n) in ranges.items() if n > 0]
+    for i, a in enumerate(names):
+        for b in names[i + 1:]:
+            (sa, na), (sb, nb) = ranges[a], ranges[b]
+            if sa < sb + nb and sb < sa + na:
+                raise S2RError(f"{a} ({sa}, {na} seeds) overlaps {b} ({sb}, {nb} seeds): held-out evaluation, "
+                               "PPO's replay probe and the validation seeds that choose the shipped policy "
+                               "must use disjoint seeds; move one offset.")
+
+
 def validate(cfg: TrainConfig) -> None:
     if not cfg.env.tasks:
         raise S2RError("No task given: pass --env TASK (e.g. --env PickCube).")
@@ -171,11 +189,7 @@ def validate(cfg: TrainConfig) -> None:
     if not 0.0 <= cfg.ppo.replay_prob <= 1.0 or cfg.ppo.replay_probe < 0:
         raise S2RError(f"ppo.replay_prob must lie in [0, 1] and ppo.replay_probe be >= 0, got "
                        f"{cfg.ppo.replay_prob} and {cfg.ppo.replay_probe}.")
-    probe = range(cfg.ppo.replay_seed_offset, cfg.ppo.replay_seed_offset + cfg.ppo.replay_probe)
-    held_out = range(cfg.eval.seed_offset, cfg.eval.seed_offset + cfg.eval.episodes)
-    if cfg.ppo.replay_probe and probe.start < held_out.stop and held_out.start < probe.stop:
-        raise S2RError(f"ppo.replay_seed_offset ({cfg.ppo.replay_seed_offset}) overlaps the evaluation "
-                       f"seeds (eval.seed_offset {cfg.eval.seed_offset}): PPO would train on held-out episodes.")
+    _check_seed_ranges(cfg)
     if cfg.ppo.frames_per_batch % cfg.ppo.minibatch:
         raise S2RError("ppo.frames_per_batch must be a multiple of ppo.minibatch.")
     for name in ("execute_steps", "bc_execute_steps"):

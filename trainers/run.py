@@ -7,10 +7,12 @@
         checkpoints/           bc_last.pt / ppo_last.pt (training state, atomic), bc.pt / ppo.pt (final)
         metrics.csv, tb/       metrics (long CSV) and TensorBoard events
         eval/                  per (stage, task, level) results, eval.csv / eval.md tables
+        selection.json         imitation and PPO on validation seeds, and which one ships (stage best)
         videos/                rollout mp4s
         curves.png             training curves + evaluation bars
 
-Stages: demos → bc → eval_bc → ppo → eval_ppo → report. Every stage either finishes and is
+Stages: demos → bc → eval_bc → ppo → select → eval_ppo → report (select: which of the two
+policies ``stage="best"`` ships, chosen on validation seeds, ``trainers/selection.py``). Every stage either finishes and is
 recorded in progress.json, or resumes from its last checkpoint (kill -9 safe: all writes atomic,
 checkpoints loaded with weights_only=True)."""
 from __future__ import annotations
@@ -28,7 +30,7 @@ from s2r.errors import S2RError
 from s2r.io import load_torch, save_torch_atomic, write_json_atomic, write_text_atomic
 from s2r.trainers.config import TrainConfig
 
-STAGES = ["demos", "bc", "eval_bc", "ppo", "eval_ppo", "report"]
+STAGES = ["demos", "bc", "eval_bc", "ppo", "select", "eval_ppo", "report"]
 
 
 # ---------------------------------------------------------------------------- run directory
@@ -97,13 +99,19 @@ def load_policy_file(path: Path) -> tuple[torch.nn.Module, str]:
 
 
 def finished_stage(run_dir: str | os.PathLike, stage: str = "best") -> str:
-    """The finished checkpoint ``stage`` names: "bc" or "ppo" (``best``: PPO if it ran, else imitation)."""
+    """The finished checkpoint ``stage`` names: "bc" or "ppo" (``best``: the one ``selection.json``
+    chose on validation seeds; without a selection, PPO if it ran, else imitation)."""
+    from s2r.trainers.selection import chosen_stage
+
     run_dir = Path(run_dir)
     order = {"best": ["ppo", "bc"], "ppo": ["ppo"], "bc": ["bc"]}
     if stage not in order:
         from s2r.errors import unknown_name
 
         raise unknown_name("stage", stage, order)
+    chosen = chosen_stage(run_dir) if stage == "best" else None
+    if chosen is not None and (run_dir / "checkpoints" / f"{chosen}.pt").is_file():
+        return chosen
     for s in order[stage]:
         if (run_dir / "checkpoints" / f"{s}.pt").is_file():
             return s
@@ -113,7 +121,7 @@ def finished_stage(run_dir: str | os.PathLike, stage: str = "best") -> str:
 
 
 def load_policy(run_dir: str | os.PathLike, stage: str = "best") -> tuple[torch.nn.Module, TrainConfig]:
-    """The run's policy (``best``: after PPO if it ran, else after imitation) and its config."""
+    """The run's policy (``best``: the one chosen on validation seeds, ``finished_stage``) and its config."""
     run_dir = Path(run_dir)
     cfg = load_run_config(run_dir)
     return load_policy_file(run_dir / "checkpoints" / f"{finished_stage(run_dir, stage)}.pt")[0], cfg
@@ -287,6 +295,36 @@ def replay_pool(cfg: TrainConfig, run_dir: Path, policy: torch.nn.Module, name: 
     return seeds
 
 
+def stage_select(cfg: TrainConfig, run_dir: Path, progress: bool) -> dict[str, Any]:
+    """Imitation and PPO on ``eval.select_episodes`` validation seeds per task at the training level;
+    ``selection.json`` records both and the chosen stage. Each stage's results are kept under
+    selection/ as soon as they exist, so a killed selection resumes with the other stage."""
+    from s2r.trainers.evaluate import evaluate_policy
+    from s2r.trainers.selection import SELECTION_FILE, choose, summarize_validation
+
+    part = run_dir / "selection"
+    part.mkdir(exist_ok=True)
+    summaries = {}
+    for stage in ("bc", "ppo"):
+        f = part / f"{stage}.json"
+        if not f.is_file():
+            policy, name = load_policy_file(run_dir / "checkpoints" / f"{stage}.pt")
+            results = evaluate_policy(policy, name, tasks=cfg.env.tasks, levels=[cfg.env.rand],
+                                      episodes=cfg.eval.select_episodes, env=env_kwargs(cfg),
+                                      seed_offset=cfg.eval.select_seed_offset, workers=cfg.eval.workers,
+                                      execute_steps=min(cfg.eval.execute_for(stage), policy.config.chunk),
+                                      video_dir=run_dir / "videos", videos=0, video_level=cfg.env.rand,
+                                      tag=f"select {stage}", progress=progress)
+            write_json_atomic(f, {"results": results})
+        summaries[stage] = summarize_validation(json.loads(f.read_text())["results"])
+    sel = {"chosen": choose(summaries), "level": cfg.env.rand, "episodes": cfg.eval.select_episodes,
+           "seed_offset": cfg.eval.select_seed_offset, "stages": summaries}
+    write_json_atomic(run_dir / SELECTION_FILE, sel)
+    print(f"[s2r train] ships {sel['chosen']}: validation success_at_end imitation "
+          f"{summaries['bc']['success_at_end']:.1%}, PPO {summaries['ppo']['success_at_end']:.1%}", flush=True)
+    return sel
+
+
 def stage_eval(cfg: TrainConfig, run_dir: Path, stage: str, logger, progress: bool,
                levels: list[str] | None = None, episodes: int | None = None, tag: str | None = None) -> list[dict]:
     """Evaluate checkpoints/<stage>.pt; per-(task, level) results land in eval/<tag>/ as they finish."""
@@ -367,14 +405,17 @@ def stage_ppo(cfg: TrainConfig, run_dir: Path, logger, progress: bool) -> torch.
 
 def write_report(cfg: TrainConfig, run_dir: Path, prog: Progress) -> None:
     from s2r.trainers.metrics import plot_curves
+    from s2r.trainers.selection import SELECTION_FILE, selection_markdown
 
     plot_curves(run_dir)
     rows = write_tables(run_dir)
     times = prog.data["times"]
     lines = [f"# Run {run_dir.name}", "", f"tasks {', '.join(cfg.env.tasks)} · robot {cfg.env.robot} · "
              f"rig {cfg.env.cameras} · training level {cfg.env.rand} · preset {cfg.preset}", "",
-             "## Evaluation", "", (run_dir / "eval.md").read_text() if rows else "(none)", "",
-             "## Wall time (s)", ""]
+             "## Evaluation", "", (run_dir / "eval.md").read_text() if rows else "(none)", ""]
+    if (run_dir / SELECTION_FILE).is_file():
+        lines += ["## Shipped policy", "", selection_markdown(json.loads((run_dir / SELECTION_FILE).read_text())), ""]
+    lines += ["## Wall time (s)", ""]
     lines += [f"- {k}: {v:.0f}" for k, v in times.items()]
     lines += [f"- total: {sum(times.values()):.0f}", f"- peak RSS: main process {_peak_rss_mb():.0f} MiB, "
               f"largest worker {_peak_rss_mb(children=True):.0f} MiB", "", "![curves](curves.png)", ""]
@@ -401,7 +442,8 @@ def run_pipeline(run_dir: Path, progress: bool = True) -> Path:
         for stage in STAGES:
             if prog.done(stage):
                 continue
-            if stage in ("ppo", "eval_ppo") and not cfg.ppo.enabled:
+            if stage in ("ppo", "select", "eval_ppo") and not cfg.ppo.enabled or (
+                    stage == "select" and cfg.eval.select_episodes <= 0):
                 prog.mark(stage, 0.0)
                 continue
             if stage.startswith("eval_") and stage[5:] not in cfg.eval.stages:
@@ -417,6 +459,8 @@ def run_pipeline(run_dir: Path, progress: bool = True) -> Path:
                 stage_eval(cfg, run_dir, "bc", logger, progress)
             elif stage == "ppo":
                 stage_ppo(cfg, run_dir, logger, progress)
+            elif stage == "select":
+                stage_select(cfg, run_dir, progress)
             elif stage == "eval_ppo":
                 stage_eval(cfg, run_dir, "ppo", logger, progress)
             elif stage == "report":

@@ -7,8 +7,8 @@ import argparse
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("eval", help="evaluate a trained run on held-out seeds",
-                       description="Closed-loop evaluation of a run's policy (after PPO if it ran, else "
-                       "after imitation) on held-out seeds; prints and saves the success table "
+                       description="Closed-loop evaluation of a run's policy (--stage best: the one the run "
+                       "chose on validation seeds; without a choice, after PPO if it ran, else after imitation) on held-out seeds; prints and saves the success table "
                        "(eval.md / eval.csv in the run directory).")
     p.add_argument("run", help="run directory made by `s2r train`")
     p.add_argument("--rand", action="append", metavar="LEVEL",

@@ -17,7 +17,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("run", help="run directory (config.yaml + checkpoints/*.pt)")
     p.add_argument("--out", default=None, help="output directory (default RUN/export)")
     p.add_argument("--stage", choices=["best", "bc", "ppo"], default="best",
-                   help="which finished policy: best (PPO if it ran, else imitation), bc or ppo")
+                   help="which finished policy: best (the one the run chose on validation seeds, selection.json; "
+                   "without one, PPO if it ran, else imitation), bc or ppo")
     p.add_argument("--checkpoint", default=None, help="a specific policy file (overrides --stage)")
     p.add_argument("--n-execute", type=int, default=None,
                    help="actions of each predicted chunk the module returns (default: the run's "
