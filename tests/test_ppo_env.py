@@ -13,11 +13,11 @@ from s2r.trainers.policies import build_policy
 ENV = dict(robot="panda", cameras="stereo", image_size=[128, 128], control_mode="pd_ee_delta_pos")
 
 
-def tiny_policy(proprio_dim: int = 25, privileged_dim: int = 20):
+def tiny_policy(proprio_dim: int = 25, privileged_dim: int = 20, **extra):
     torch.manual_seed(0)
     pol = build_policy("chunk_vla", dict(cameras=["left", "right"], image_size=[128, 128], proprio_dim=proprio_dim,
                                          action_dim=4, privileged_dim=privileged_dim, chunk=4, encoder_input=64,
-                                         encoder_channels=[8, 16], token_grid=2, d_model=32, head_layers=1))
+                                         encoder_channels=[8, 16], token_grid=2, d_model=32, head_layers=1, **extra))
     pol.set_normalizer({"mean": torch.zeros(4), "std": torch.tensor([0.02, 0.02, 0.02, 1.0])},
                        {"mean": torch.zeros(proprio_dim), "std": torch.ones(proprio_dim)})
     return pol.eval()
@@ -167,6 +167,30 @@ def test_ppo_smoke_collects_updates_and_checkpoints(tmp_path):
     assert torch.equal(after["encoder.stem.0.weight"], before["encoder.stem.0.weight"])
     assert not torch.equal(after["head.out.weight"], before["head.out.weight"])
     assert all(p.requires_grad for p in pol.parameters())   # unfrozen again for later use
+
+
+@pytest.mark.parametrize("points_coef", [0.0, 1.0])
+def test_ppo_trains_the_object_points_only_with_points_coef(tmp_path, points_coef):
+    """ppo.points_coef > 0: the object-point losses on the collected frames (simulator labels) train
+    the perception module during PPO; at 0 PPO leaves it as imitation trained it (its estimates
+    reach the head detached, so the PPO objective alone cannot move it)."""
+    from s2r.trainers.ppo import train_ppo
+
+    pol = tiny_policy(object_points=[0], points_width=8)                  # PickCube: cube_pos at 0
+    assert pol.n_pts == 1
+    before = {k: v.clone() for k, v in pol.state_dict().items() if k.startswith("points.")}
+    cfg = dataclasses.replace(PPOSection(), total_frames=40, frames_per_batch=20, minibatch=10, epochs=1,
+                              critic_warmup_batches=1, bc_decay_frames=40, threads=1, target_kl=10.0,
+                              points_coef=points_coef)
+    logged = []
+    train_ppo(pol, cfg, ENV, ["PickCube"], "L0", tmp_path / "ppo_last.pt", privileged_dim=20,
+              progress=False, log=lambda f, v: logged.append(v), execute=2)
+    after = pol.state_dict()
+    moved = [k for k in before if not torch.equal(before[k], after[k])]
+    if points_coef:
+        assert moved and all(np.isfinite(v["points_err_cm"]) and v["points_loss"] > 0 for v in logged)
+    else:
+        assert moved == [] and "points_loss" not in logged[-1]
 
 
 def test_ppo_two_tasks_share_one_critic(tmp_path):

@@ -89,6 +89,9 @@ class PPOSection:
     bc_coef: float = 1.0                 # weight of ||actor - frozen imitation policy||², decays linearly
     bc_decay_frames: int = 48000         # ... to 0 over this many frames (at 12k, PPO once drifted from a
                                          # 95 % imitation policy to 86 % at L2; docs/training.md)
+    points_coef: float = 0.0             # > 0: the object-point losses (simulator labels of every rollout frame)
+                                         # keep training the policy's perception during PPO, at points_lr
+    points_lr: float = 1e-4
     max_grad_norm: float = 0.5
     freeze_encoder: bool = True          # fine-tune fusion + head only (CPU budget)
     ckpt_every: int = 1                  # batches

@@ -11,7 +11,9 @@
 * Critic: ``ValueOperator`` on privileged simulator state + proprio + the instruction embedding
   (never deployed); several tasks share it with their privileged vectors zero-padded to the longest.
 * Loss: ``ClipPPOLoss`` + ``GAE``, plus ``bc_coef * ||mean - mean_imitation||²`` (normalised
-  action units) toward the frozen imitation policy, decaying linearly to 0 over ``bc_decay_frames``.
+  action units) toward the frozen imitation policy, decaying linearly to 0 over ``bc_decay_frames``;
+  with ``points_coef`` > 0 also the policy's object-point losses on the collected frames (labels:
+  the simulator state), which keeps training its perception on scenes the demos never showed.
 * Episodes run through success to the time limit (``through_success``, default): the success
   reward keeps coming while the goal state is held, so PPO learns to stay (success_at_end).
   With ``through_success=False`` success ends an episode and, for the value target, is treated
@@ -202,9 +204,12 @@ def train_ppo(policy: nn.Module, cfg, env_cfg: dict[str, Any], tasks: list[str],
                            loss_critic_type="smooth_l1", normalize_advantage=True)
     # per-decision discounting of a k-step decision keeps the horizon in env steps
     gae = GAE(gamma=cfg.gamma ** k, lmbda=cfg.lmbda ** k, value_network=critic, average_gae=False)
-    actor_params = [p for p in actor.parameters() if p.requires_grad]
-    opt = torch.optim.AdamW([{"params": actor_params, "lr": cfg.lr},
-                             {"params": list(critic.parameters()), "lr": cfg.critic_lr}], weight_decay=0.0)
+    point_params = _point_params(policy) if cfg.points_coef > 0 else set()
+    actor_params = [p for p in actor.parameters() if p.requires_grad and p not in point_params]
+    groups = [{"params": actor_params, "lr": cfg.lr}, {"params": list(critic.parameters()), "lr": cfg.critic_lr}]
+    if point_params:
+        groups.append({"params": [p for p in policy.parameters() if p in point_params], "lr": cfg.points_lr})
+    opt = torch.optim.AdamW(groups, weight_decay=0.0)
     frames, batches = 0, 0
     if ck is not None:
         actor.load_state_dict(ck["actor"])
@@ -263,6 +268,24 @@ def train_ppo(policy: nn.Module, cfg, env_cfg: dict[str, Any], tasks: list[str],
     return policy
 
 
+def _point_params(policy: nn.Module) -> set:
+    """The parameters of the policy's object-point module (``ppo.points_coef``), if it has one."""
+    points = getattr(policy, "points", None)
+    if points is None or not getattr(policy, "n_pts", 0):
+        return set()
+    return {p for p in points.parameters() if p.requires_grad}
+
+
+def _points_term(actor_mean, mb: TensorDict) -> tuple[Tensor, Tensor]:
+    """(weighted point losses, mean 3-D error in cm) of the policy's object estimates on a
+    minibatch, against the simulator's object positions in the collected ``privileged`` state."""
+    mod = actor_mean.module
+    b, _ = mod.batch_from(tuple(mb.get(k) for k in actor_mean.in_keys))
+    b["privileged"] = mb.get("privileged").reshape(b["proprio"].shape[0], -1)
+    out = mod.policy.point_losses(b)
+    return out["points"], out["points_err_cm"]
+
+
 def _update(data: TensorDict, actor_mean, critic, reference, loss_mod, gae, opt, cfg, *, critic_only: bool,
             bc_w: float, minibatch: int, execute: int = 1) -> dict[str, float]:
     t0 = time.time()
@@ -297,6 +320,11 @@ def _update(data: TensorDict, actor_mean, critic, reference, loss_mod, gae, opt,
                     bc = ((loc_norm - mb["ref_loc_norm"]) ** 2).mean()
                     loss = loss + bc_w * bc
                     sums["bc_term"] = sums.get("bc_term", 0.0) + float(bc.detach())
+            if cfg.points_coef > 0 and getattr(actor_mean.module.policy, "n_pts", 0):
+                pts_loss, err = _points_term(actor_mean, mb)
+                loss = loss + cfg.points_coef * pts_loss
+                sums["points_loss"] = sums.get("points_loss", 0.0) + float(pts_loss.detach())
+                sums["points_err_cm"] = sums.get("points_err_cm", 0.0) + float(err)
             opt.zero_grad(set_to_none=True)
             loss.backward()
             torch.nn.utils.clip_grad_norm_(params, cfg.max_grad_norm)

@@ -307,6 +307,27 @@ class ChunkVLA(nn.Module):
             ctx.append(self._point_tokens(known, proprio))
         return torch.cat(ctx, dim=1), pts, uv
 
+    def _point_losses(self, pts: Tensor, uv: Tensor, batch: dict[str, Tensor]) -> dict[str, Tensor]:
+        """points2d / points3d against the simulator's object positions (``batch["privileged"]``),
+        their weighted sum under "points" (``aux_weights``) and the mean 3-D error in cm."""
+        target = batch["privileged"].float()[:, self.point_index].view(-1, self.n_pts, 3)
+        rgb = batch["rgb"]
+        out: dict[str, Tensor] = {}
+        out["points2d"], out["points3d"] = points_loss(uv, pts, target, batch["intrinsic"].float(),
+                                                       batch["extrinsic"].float(), (rgb.shape[2], rgb.shape[3]))
+        out["points"] = sum(float(self.config.aux_weights.get(n, 0.0)) * out[n] for n in ("points2d", "points3d"))
+        with torch.no_grad():
+            out["points_err_cm"] = (pts - target).norm(dim=-1).mean() * 100.0
+        return out
+
+    def point_losses(self, batch: dict[str, Tensor]) -> dict[str, Tensor]:
+        """The object points' losses alone (PPO keeps training them on its rollouts, whose simulator
+        state labels every frame); empty when the policy estimates no object points."""
+        if self.n_pts == 0:
+            return {}
+        pts, uv = self.object_points(batch)
+        return self._point_losses(pts, uv, batch)
+
     # ------------------------------------------------------------------ public API
     def predict_chunk(self, batch: dict[str, Tensor]) -> Tensor:
         """Normalised action chunk [B, chunk, A]."""
@@ -322,14 +343,8 @@ class ChunkVLA(nn.Module):
         out = {"action": self.head.loss(ctx, self.normalize_action(batch["action"].float()))}
         total = out["action"]
         if self.n_pts > 0 and "privileged" in batch:
-            target = batch["privileged"].float()[:, self.point_index].view(-1, self.n_pts, 3)
-            rgb = batch["rgb"]
-            out["points2d"], out["points3d"] = points_loss(uv, pts, target, batch["intrinsic"].float(),
-                                                           batch["extrinsic"].float(), (rgb.shape[2], rgb.shape[3]))
-            with torch.no_grad():
-                out["points_err_cm"] = (pts - target).norm(dim=-1).mean() * 100.0
-            for name in ("points2d", "points3d"):
-                total = total + float(self.config.aux_weights.get(name, 0.0)) * out[name]
+            out.update(self._point_losses(pts, uv, batch))
+            total = total + out["points"]
         for name, mod in self.aux.items():
             if name == "privileged" and "privileged" in batch:
                 target = (batch["privileged"].float() - self.privileged_mean) / self.privileged_std
