@@ -69,8 +69,9 @@ class PPOSection:
                                          # PPO then replays the seeds it failed on (0 = off)
     replay_prob: float = 0.5             # share of PPO episodes that replay a failed seed
     replay_seed_offset: int = 2_000_000  # probe seeds: offset + i (disjoint from demo and eval seeds)
-    reward: str = "normalized_dense"     # what PPO maximises: ManiSkill's shaped reward / 5, or "sparse"
-                                         # (1 per step in success): the evaluated metric, no shaping to trade for
+    reward: str = "sparse"               # what PPO maximises: 1 per step in success (the evaluated metric), or
+                                         # "normalized_dense" (ManiSkill's shaped reward / 5: PPO traded success
+                                         # for speed with it, 97.6 -> 95.2 % at L2; docs/training.md)
     through_success: bool = True         # episodes run to the time limit: holding success is rewarded
     frames_per_batch: int = 2000         # 20 episodes per update: a 95 % policy fails in few of them, and
                                          # advantages normalised over 4 episodes made PPO a random walk
@@ -80,8 +81,8 @@ class PPOSection:
     lr: float = 3e-5                     # actor (fine-tuning: small)
     critic_lr: float = 1e-3
     critic_warmup_batches: int = 2       # first batches train the critic only
-    gamma: float = 0.95
-    lmbda: float = 0.9
+    gamma: float = 0.99                  # per env step: the value spans the 100-step episode (0.95 discounted
+    lmbda: float = 0.95                  # a drop 20 steps ahead to a third, and PPO broke 14 of 500 seeds)
     clip: float = 0.2
     entropy_coef: float = 0.0
     init_log_std: float = -1.0           # log std of the exploration noise, in normalised action units
