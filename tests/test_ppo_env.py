@@ -160,6 +160,9 @@ def test_ppo_smoke_collects_updates_and_checkpoints(tmp_path):
     assert first["critic_only"] == 1.0 and second["critic_only"] == 0.0
     assert second["env_steps_per_s"] > 0 and np.isfinite(second["loss_objective"])
     assert "bc_term" in second and 0 < second["bc_weight"] <= 1
+    # the workers collect ppo.reward (sparse by default): 0 without a success, where the shaped
+    # reward's reach term is positive on every step
+    assert first["reward_mean"] == 0.0 and second["reward_mean"] == 0.0
     ck = load_torch(ckpt)
     assert ck["frames"] == 40 and ck["batches"] == 2
     # encoder frozen, head fine-tuned

@@ -80,13 +80,14 @@ def make_ppo_env(task: str, env_kwargs: dict[str, Any], rand: str, lang_table: T
     from torchrl.envs.transforms import UnaryTransform
 
     from s2r.envs.torchrl_env import make_torchrl_env
+    from s2r.trainers.config import PPOSection
 
     env = make_torchrl_env(task, env_kwargs["robot"], env_kwargs["cameras"], rand,
                            image_size=tuple(env_kwargs["image_size"]),
                            control_mode=env_kwargs["control_mode"], transfer=env_kwargs.get("transfer"),
                            terminate_on_success=not through_success, execute_steps=execute,
                            seed_pool=env_kwargs.get("seed_pool"), replay_prob=env_kwargs.get("replay_prob", 0.0),
-                           reward_mode=env_kwargs.get("reward_mode", "normalized_dense"))
+                           reward_mode=env_kwargs.get("reward_mode", PPOSection.reward))
     env = env.append_transform(UnaryTransform(in_keys=["instruction_id"], out_keys=["lang"],
                                               fn=LangLookup(lang_table)))
     own = int(env.observation_spec["privileged"].shape[-1])
@@ -220,6 +221,7 @@ def train_ppo(policy: nn.Module, cfg, env_cfg: dict[str, Any], tasks: list[str],
         return policy
 
     tables = {t: instruction_table(t) for t in tasks}
+    env_cfg = dict(env_cfg, reward_mode=cfg.reward)  # the reward PPO maximises is a PPO setting
     env_fns = [functools.partial(make_ppo_env, tasks[i % len(tasks)], env_cfg, rand, tables[tasks[i % len(tasks)]],
                                  cfg.through_success, privileged_dim, k) for i in range(cfg.workers)]
     remaining = cfg.total_frames - frames

@@ -393,7 +393,7 @@ def stage_ppo(cfg: TrainConfig, run_dir: Path, logger, progress: bool) -> torch.
     # to the longest, and the instruction embedding (also a critic input) tells the tasks apart.
     dims = [int(ds.episode(0)["obs", "privileged"].shape[-1]) for ds in open_demos(run_dir)]
     priv, tasks = max(dims), list(cfg.env.tasks)
-    env_cfg = dict(env_kwargs(cfg), transfer=cfg.ppo.transfer, reward_mode=cfg.ppo.reward)
+    env_cfg = dict(env_kwargs(cfg), transfer=cfg.ppo.transfer)
     if cfg.ppo.replay_probe:
         env_cfg.update(seed_pool=replay_pool(cfg, run_dir, policy, name, progress), replay_prob=cfg.ppo.replay_prob)
     policy = train_ppo(policy, cfg.ppo, env_cfg, tasks, cfg.env.rand, ckpt, privileged_dim=priv,
