@@ -278,28 +278,36 @@ def replay_pool(cfg: TrainConfig, run_dir: Path, policy: torch.nn.Module, name: 
     ``ppo.replay_probe`` seeds from ``ppo.replay_seed_offset`` at the training level (once per run:
     ``ppo_replay.json``). With one task, its seeds; with several, each task's failures are pooled
     (a seed replays in whichever task a worker runs)."""
-    from s2r.trainers.evaluate import evaluate_policy
+    from s2r.trainers.selection import summarize_validation
 
     path = run_dir / "ppo_replay.json"
     if path.is_file():
         return json.loads(path.read_text())["seeds"]
-    results = evaluate_policy(policy, name, tasks=cfg.env.tasks, levels=[cfg.env.rand], episodes=cfg.ppo.replay_probe,
-                              env=env_kwargs(cfg),
-                              seed_offset=cfg.ppo.replay_seed_offset, workers=cfg.eval.workers,
-                              execute_steps=min(cfg.eval.execute_for("bc"), policy.config.chunk),
-                              video_dir=run_dir / "videos", videos=0, video_level=cfg.env.rand, tag="probe",
-                              progress=progress)
+    results = training_level_episodes(cfg, run_dir, policy, name, "bc", cfg.ppo.replay_probe,
+                                      cfg.ppo.replay_seed_offset, "probe", progress)
     seeds = sorted({int(r["seed"]) for r in results if not r["success_at_end"]})
     write_json_atomic(path, {"probe": cfg.ppo.replay_probe, "level": cfg.env.rand, "seeds": seeds,
-                             "success_at_end": sum(r["success_at_end"] for r in results) / len(results)})
+                             "success_at_end": summarize_validation(results)["success_at_end"]})
     return seeds
+
+
+def training_level_episodes(cfg: TrainConfig, run_dir: Path, policy: torch.nn.Module, name: str, stage: str,
+                            episodes: int, seed_offset: int, tag: str, progress: bool) -> list[dict]:
+    """``policy`` (a ``stage`` checkpoint: its chunk execution) on ``episodes`` seeds per task from
+    ``seed_offset`` at the training level, without videos: the replay probe and the selection."""
+    from s2r.trainers.evaluate import evaluate_policy
+
+    return evaluate_policy(policy, name, tasks=cfg.env.tasks, levels=[cfg.env.rand], episodes=episodes,
+                           env=env_kwargs(cfg), seed_offset=seed_offset, workers=cfg.eval.workers,
+                           execute_steps=min(cfg.eval.execute_for(stage), policy.config.chunk),
+                           video_dir=run_dir / "videos", videos=0, video_level=cfg.env.rand, tag=tag,
+                           progress=progress)
 
 
 def stage_select(cfg: TrainConfig, run_dir: Path, progress: bool) -> dict[str, Any]:
     """Imitation and PPO on ``eval.select_episodes`` validation seeds per task at the training level;
     ``selection.json`` records both and the chosen stage. Each stage's results are kept under
     selection/ as soon as they exist, so a killed selection resumes with the other stage."""
-    from s2r.trainers.evaluate import evaluate_policy
     from s2r.trainers.selection import SELECTION_FILE, choose, summarize_validation
 
     part = run_dir / "selection"
@@ -309,12 +317,8 @@ def stage_select(cfg: TrainConfig, run_dir: Path, progress: bool) -> dict[str, A
         f = part / f"{stage}.json"
         if not f.is_file():
             policy, name = load_policy_file(run_dir / "checkpoints" / f"{stage}.pt")
-            results = evaluate_policy(policy, name, tasks=cfg.env.tasks, levels=[cfg.env.rand],
-                                      episodes=cfg.eval.select_episodes, env=env_kwargs(cfg),
-                                      seed_offset=cfg.eval.select_seed_offset, workers=cfg.eval.workers,
-                                      execute_steps=min(cfg.eval.execute_for(stage), policy.config.chunk),
-                                      video_dir=run_dir / "videos", videos=0, video_level=cfg.env.rand,
-                                      tag=f"select {stage}", progress=progress)
+            results = training_level_episodes(cfg, run_dir, policy, name, stage, cfg.eval.select_episodes,
+                                              cfg.eval.select_seed_offset, f"select {stage}", progress)
             write_json_atomic(f, {"results": results})
         summaries[stage] = summarize_validation(json.loads(f.read_text())["results"])
     sel = {"chosen": choose(summaries), "level": cfg.env.rand, "episodes": cfg.eval.select_episodes,
