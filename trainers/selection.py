@@ -24,14 +24,12 @@ def summarize_validation(results: list[dict[str, Any]]) -> dict[str, float]:
 
 
 def choose(summaries: dict[str, dict[str, float]]) -> str:
-    """The stage with the higher validation success_at_end (the metric a held goal needs), then
+    """"bc" or "ppo": the higher validation success_at_end (the metric a held goal needs), then
     success_once; a tie keeps PPO, which the run trained last to improve on imitation."""
-    order = ["ppo", "bc"]  # ties: the first in this order
-    ranked = sorted((s for s in order if s in summaries),
-                    key=lambda s: (-summaries[s]["success_at_end"], -summaries[s]["success_once"], order.index(s)))
-    if not ranked:
-        raise ValueError("no validation results to choose from")
-    return ranked[0]
+    def key(stage: str) -> tuple[float, float]:
+        return summaries[stage]["success_at_end"], summaries[stage]["success_once"]
+
+    return "bc" if key("bc") > key("ppo") else "ppo"
 
 
 def chosen_stage(run_dir: str | Path) -> str | None:
