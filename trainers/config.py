@@ -85,7 +85,9 @@ class PPOSection:
     lmbda: float = 0.95                  # a drop 20 steps ahead to a third, and PPO broke 14 of 500 seeds)
     clip: float = 0.2
     entropy_coef: float = 0.0
-    init_log_std: float = -1.0           # log std of the exploration noise, in normalised action units
+    init_log_std: float = -2.0           # log std of the exploration noise, in normalised action units
+                                         # (at -1.0 the training episodes of a 97.6 % policy succeeded 77-80 %,
+                                         # at -2.0 97 %: PPO sees the states it is evaluated in; docs/training.md)
     target_kl: float = 0.05              # stop the epoch loop of a batch once approx. KL exceeds this
     bc_coef: float = 1.0                 # weight of ||actor - frozen imitation policy||², decays linearly
     bc_decay_frames: int = 48000         # ... to 0 over this many frames (at 12k, PPO once drifted from a
