@@ -183,18 +183,22 @@ def evaluate_policy(policy: torch.nn.Module, policy_name: str, *, tasks: list[st
     return results
 
 
+def pooled(results: list[dict[str, Any]]) -> dict[str, float]:
+    """Episodes, success_once, success_at_end and mean return over all of ``results`` (0 when empty)."""
+    def mean(key: str) -> float:
+        return float(np.mean([float(r[key]) for r in results])) if results else 0.0
+
+    return {"episodes": len(results), "success_once": mean("success_once"),
+            "success_at_end": mean("success_at_end"), "return": mean("return")}
+
+
 def summarize(results: list[dict[str, Any]]) -> list[dict[str, Any]]:
     """One row per (stage, task, level): episodes, success_once, success_at_end, mean return."""
     rows: dict[tuple, list] = {}
     for r in results:
         rows.setdefault((r.get("stage", ""), r["task"], r["level"]), []).append(r)
-    out = []
-    for (stage, task, level), rs in sorted(rows.items()):
-        out.append({"stage": stage, "task": task, "level": level, "episodes": len(rs),
-                    "success_once": float(np.mean([r["success_once"] for r in rs])),
-                    "success_at_end": float(np.mean([r["success_at_end"] for r in rs])),
-                    "return": float(np.mean([r["return"] for r in rs]))})
-    return out
+    return [{"stage": stage, "task": task, "level": level, **pooled(rs)}
+            for (stage, task, level), rs in sorted(rows.items())]
 
 
 def table_markdown(rows: list[dict[str, Any]]) -> str:

@@ -16,11 +16,10 @@ SELECTION_FILE = "selection.json"
 
 
 def summarize_validation(results: list[dict[str, Any]]) -> dict[str, float]:
-    n = len(results)
-    return {"episodes": n,
-            "success_at_end": sum(bool(r["success_at_end"]) for r in results) / max(n, 1),
-            "success_once": sum(bool(r["success_once"]) for r in results) / max(n, 1),
-            "return": sum(float(r["return"]) for r in results) / max(n, 1)}
+    """All tasks' validation episodes pooled: the selection compares one rate per stage."""
+    from s2r.trainers.evaluate import pooled
+
+    return pooled(results)
 
 
 def choose(summaries: dict[str, dict[str, float]]) -> str:
