@@ -278,7 +278,7 @@ def replay_pool(cfg: TrainConfig, run_dir: Path, policy: torch.nn.Module, name: 
     ``ppo.replay_probe`` seeds from ``ppo.replay_seed_offset`` at the training level (once per run:
     ``ppo_replay.json``). With one task, its seeds; with several, each task's failures are pooled
     (a seed replays in whichever task a worker runs)."""
-    from s2r.trainers.selection import summarize_validation
+    from s2r.trainers.evaluate import pooled
 
     path = run_dir / "ppo_replay.json"
     if path.is_file():
@@ -287,7 +287,7 @@ def replay_pool(cfg: TrainConfig, run_dir: Path, policy: torch.nn.Module, name: 
                                       cfg.ppo.replay_seed_offset, "probe", progress)
     seeds = sorted({int(r["seed"]) for r in results if not r["success_at_end"]})
     write_json_atomic(path, {"probe": cfg.ppo.replay_probe, "level": cfg.env.rand, "seeds": seeds,
-                             "success_at_end": summarize_validation(results)["success_at_end"]})
+                             "success_at_end": pooled(results)["success_at_end"]})
     return seeds
 
 
