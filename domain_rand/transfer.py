@@ -36,6 +36,22 @@ TRANSFER: dict[str, dict[str, Range]] = {
     },
 }
 GROUPS = tuple(TRANSFER)
+TRANSFER_KEYS = tuple(k for g in GROUPS for k in TRANSFER[g])
+TRANSFER_DIM = len(GROUPS) + len(TRANSFER_KEYS)  # one on/off flag per group, then every value
+
+
+def transfer_vector(draw: dict[str, Any]) -> np.ndarray:
+    """An episode's transfer draw as a fixed-length vector (``TRANSFER_DIM``) for a privileged
+    critic: a 0/1 flag per group, then each value scaled to [0, 1] over its range (0 where its
+    group is off). Why: an unobserved 2-step latency halves an imitation policy's success, and a
+    critic blind to it charges that to the actions (docs/training.md, "PPO under actuation")."""
+    flags = [float(all(k in draw for k in TRANSFER[g])) for g in GROUPS]
+    vals = []
+    for g in GROUPS:
+        for k, r in TRANSFER[g].items():
+            v = draw.get(k)
+            vals.append(0.0 if v is None else (float(v) - float(r.low)) / (float(r.high) - float(r.low)))
+    return np.asarray(flags + vals, dtype=np.float32)
 
 
 @dataclass(frozen=True)

@@ -36,6 +36,32 @@ def SuccessReader():
     return _success_reader_cls()()
 
 
+def _transfer_reader_cls():
+    import torch
+    from torchrl.data import Composite, Unbounded
+    from torchrl.envs.gym_like import BaseInfoDictReader
+
+    from s2r.domain_rand.transfer import TRANSFER_DIM, transfer_vector
+
+    class _TransferDrawReader(BaseInfoDictReader):
+        """The episode's transfer draw (``transfer_vector`` of ``info["rand"]``) under
+        ``transfer_draw``: privileged, for a critic; the actor never reads it."""
+
+        def __call__(self, info_dict: dict, tensordict):
+            tensordict.set("transfer_draw", torch.from_numpy(transfer_vector(info_dict.get("rand", {}))))
+            return tensordict
+
+        @property
+        def info_spec(self):
+            return Composite(transfer_draw=Unbounded(shape=(TRANSFER_DIM,), dtype=torch.float32))
+
+    return _TransferDrawReader
+
+
+def TransferDrawReader():
+    return _transfer_reader_cls()()
+
+
 class _HideNumEnvs(gym.Wrapper):
     @property
     def unwrapped(self) -> gym.Env:  # what GymWrapper inspects for num_envs
@@ -46,11 +72,12 @@ def make_torchrl_env(task: str, robot: str = "panda", cameras: str = "stereo", r
                      image_size: tuple[int, int] = (128, 128), control_mode: str = "pd_ee_delta_pos",
                      seed: int | None = None, transfer: Any = None, step_count: bool = True,
                      execute_steps: int = 1, seed_pool: list[int] | None = None, replay_prob: float = 0.0,
-                     **kw: Any):
+                     transfer_draw: bool = False, **kw: Any):
     """A TorchRL env passing ``check_env_specs``; ``success`` (bool) is in every step output.
     ``execute_steps`` > 1: each step executes that many actions (``ExecuteChunk``), the action
     being their concatenation. ``seed_pool``: unseeded resets replay one of these episode seeds
-    with probability ``replay_prob`` (``SeedReplay``)."""
+    with probability ``replay_prob`` (``SeedReplay``). ``transfer_draw``: every output also holds
+    the episode's transfer draw (``TransferDrawReader``), for a privileged critic."""
     from torchrl.envs import GymWrapper, RewardSum, StepCounter, TransformedEnv
 
     from s2r.envs import make_env
@@ -64,6 +91,8 @@ def make_torchrl_env(task: str, robot: str = "panda", cameras: str = "stereo", r
         genv = ExecuteChunk(genv, execute_steps)
     env = GymWrapper(_HideNumEnvs(genv), device="cpu")
     env.set_info_dict_reader(SuccessReader())
+    if transfer_draw:
+        env.set_info_dict_reader(TransferDrawReader())
     if seed is not None:
         env.set_seed(seed)
     tenv = TransformedEnv(env, RewardSum())

@@ -266,6 +266,27 @@ def test_torchrl_env_passes_check_env_specs(task, robot, rig, k):
         env.close()
 
 
+def test_torchrl_env_carries_the_transfer_draw_for_a_privileged_critic():
+    from torchrl.envs.utils import check_env_specs
+
+    from s2r.domain_rand.transfer import GROUPS, TRANSFER, TRANSFER_DIM
+    from s2r.envs.torchrl_env import make_torchrl_env
+
+    env = make_torchrl_env("PickCube", "panda", "front", "L0", image_size=SIZE, seed=0, transfer="actuation",
+                           transfer_draw=True, max_episode_steps=4)
+    try:
+        check_env_specs(env)
+        td = env.rollout(3)
+        draw = td["next", "transfer_draw"]
+        assert draw.shape == (3, TRANSFER_DIM)
+        assert (draw == draw[0]).all()                    # one draw per episode
+        assert draw[0, GROUPS.index("actuation")] == 1.0
+        lat = len(GROUPS) + len(TRANSFER["physics"])
+        assert float(draw[0, lat]) in (0.0, 0.5, 1.0)     # latency 0, 1 or 2 steps
+    finally:
+        env.close()
+
+
 # ---------------------------------------------------------------- names and CLI
 @pytest.mark.parametrize("argv,accepted", [
     (["--env", "PickCub"], "PickCube, PlaceCube, PushCube, StackCube"),

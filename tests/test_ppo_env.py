@@ -165,6 +165,12 @@ def test_ppo_smoke_collects_updates_and_checkpoints(tmp_path):
     assert first["reward_mean"] == 0.0 and second["reward_mean"] == 0.0
     ck = load_torch(ckpt)
     assert ck["frames"] == 40 and ck["batches"] == 2
+    # collected under transfer: the critic also reads the episode's draw (ppo.critic_transfer)
+    from s2r.domain_rand.transfer import TRANSFER_DIM
+
+    assert ck["critic_keys"] == ["privileged", "proprio", "lang", "transfer_draw"]
+    first = next(v for n, v in ck["critic"].items() if n.endswith("weight"))
+    assert first.shape[1] == 20 + 25 + 384 + TRANSFER_DIM
     # encoder frozen, head fine-tuned
     after = pol.state_dict()
     assert torch.equal(after["encoder.stem.0.weight"], before["encoder.stem.0.weight"])

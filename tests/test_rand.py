@@ -71,6 +71,22 @@ def test_transfer_parse_and_noise():
     assert st.image(img).dtype == np.uint8
 
 
+def test_transfer_vector_flags_groups_and_scales_values_to_their_range():
+    """The privileged critic's view of an episode's transfer draw: fixed length whatever is on."""
+    from s2r.domain_rand.transfer import GROUPS, TRANSFER_DIM, transfer_vector
+
+    assert transfer_vector({}).shape == (TRANSFER_DIM,) and not transfer_vector({}).any()
+    st = TransferState(parse_transfer("actuation"))
+    draw: dict = {}
+    st.begin_episode(draw, seed=5)
+    v = transfer_vector(draw)
+    assert v.shape == (TRANSFER_DIM,) and list(v[:len(GROUPS)]) == [0.0, 1.0, 0.0]
+    lat = len(GROUPS) + len(TRANSFER["physics"])       # the first actuation value: latency 0..2 steps
+    assert v[lat] == pytest.approx(draw["transfer.action_latency"] / 2)
+    assert ((v >= 0) & (v <= 1)).all()
+    assert not v[len(GROUPS):lat].any()                   # physics is off: its values stay 0
+
+
 def test_evaluation_condition_is_a_level_plus_transfer_groups():
     from s2r.domain_rand.transfer import split_condition
 

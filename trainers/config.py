@@ -65,6 +65,9 @@ class PPOSection:
                                          # from 95 to 86 % at L2; 96k in batches of 2000 went 95 -> 97.5 %)
     transfer: str = "none"               # transfer randomization while collecting (none, all, or a comma list
                                          # of physics, actuation, sensor): PPO sees what the demos lack
+    critic_transfer: bool = True         # with transfer on, the critic also reads the episode's draw (latency,
+                                         # noise, masses): an unobserved 2-step latency halves success, and a
+                                         # critic blind to it credits that to the actions
     replay_probe: int = 0                # before PPO, run the imitation policy on this many training seeds;
                                          # PPO then replays the seeds it failed on (0 = off)
     replay_prob: float = 0.5             # share of PPO episodes that replay a failed seed

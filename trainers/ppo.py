@@ -69,13 +69,15 @@ class PadTo:
 
 
 def make_ppo_env(task: str, env_kwargs: dict[str, Any], rand: str, lang_table: Tensor,
-                 through_success: bool = True, privileged_dim: int = 0, execute: int = 1):
+                 through_success: bool = True, privileged_dim: int = 0, execute: int = 1,
+                 transfer_draw: bool = False):
     """One worker's env: the task's TorchRL env + the instruction embedding under ``lang``
     (+ ``privileged`` zero-padded to ``privileged_dim`` when tasks of different layouts share the
     critic). ``through_success``: episodes run to the time limit, so holding the goal is rewarded.
     ``env_kwargs["transfer"]``: transfer randomization groups (``parse_transfer``) for collection;
     ``env_kwargs["seed_pool"]`` / ``["replay_prob"]``: episode seeds to replay (``SeedReplay``);
-    ``env_kwargs["reward_mode"]``: the reward PPO maximises (ManiSkill's reward modes)."""
+    ``env_kwargs["reward_mode"]``: the reward PPO maximises (ManiSkill's reward modes).
+    ``transfer_draw``: outputs carry the episode's transfer draw for the critic."""
     torch.set_num_threads(1)
     from torchrl.envs.transforms import UnaryTransform
 
@@ -87,7 +89,7 @@ def make_ppo_env(task: str, env_kwargs: dict[str, Any], rand: str, lang_table: T
                            control_mode=env_kwargs["control_mode"], transfer=env_kwargs.get("transfer"),
                            terminate_on_success=not through_success, execute_steps=execute,
                            seed_pool=env_kwargs.get("seed_pool"), replay_prob=env_kwargs.get("replay_prob", 0.0),
-                           reward_mode=env_kwargs.get("reward_mode", PPOSection.reward))
+                           reward_mode=env_kwargs.get("reward_mode", PPOSection.reward), transfer_draw=transfer_draw)
     env = env.append_transform(UnaryTransform(in_keys=["instruction_id"], out_keys=["lang"],
                                               fn=LangLookup(lang_table)))
     own = int(env.observation_spec["privileged"].shape[-1])
@@ -156,19 +158,28 @@ def make_actor(policy: nn.Module, init_log_std: float, execute: int = 1):
     return actor, module
 
 
-def make_critic(in_dim: int, hidden: int = 256, with_lang: bool = True):
-    """Value of (privileged state, proprio, instruction embedding): the embedding tells the tasks
-    apart when several share the critic (``with_lang=False``: a checkpoint from before it did)."""
+def make_critic(in_dim: int, hidden: int = 256, keys: tuple[str, ...] = ("privileged", "proprio", "lang")):
+    """Value of ``keys``: privileged state, proprio, the instruction embedding (it tells the tasks
+    apart when several share the critic) and, with ``ppo.transfer``, the episode's transfer draw."""
     from torchrl.modules import MLP, ValueOperator
 
     mlp = MLP(in_features=in_dim, out_features=1, num_cells=[hidden, hidden], activation_class=nn.Tanh)
-    return ValueOperator(mlp, in_keys=["privileged", "proprio"] + (["lang"] if with_lang else []))
+    return ValueOperator(mlp, in_keys=list(keys))
 
 
-def _critic_reads_lang(ckpt: dict, without_lang: int) -> bool:
-    """Whether a saved critic's first layer takes the instruction embedding too."""
-    first = next(v for k, v in ckpt["critic"].items() if k.endswith("weight"))
-    return int(first.shape[1]) != without_lang
+def critic_keys(cfg, transfer: Any, ckpt: dict | None, without_lang: int) -> tuple[str, ...]:
+    """What the critic reads: a checkpoint's own list; a checkpoint from before the list was saved
+    has no transfer draw, and its first layer's width says whether it reads the embedding.
+    ``transfer``: the groups the workers collect under (``ppo.transfer``)."""
+    if ckpt is not None and "critic_keys" in ckpt:
+        return tuple(ckpt["critic_keys"])
+    if ckpt is not None:
+        first = next(v for k, v in ckpt["critic"].items() if k.endswith("weight"))
+        return ("privileged", "proprio") + (("lang",) if int(first.shape[1]) != without_lang else ())
+    from s2r.domain_rand.transfer import parse_transfer
+
+    sees = cfg.critic_transfer and bool(parse_transfer(transfer).groups())
+    return ("privileged", "proprio", "lang") + (("transfer_draw",) if sees else ())
 
 
 def bc_weight(cfg, frames: int) -> float:
@@ -197,9 +208,12 @@ def train_ppo(policy: nn.Module, cfg, env_cfg: dict[str, Any], tasks: list[str],
     k = max(1, min(int(execute), policy.config.chunk))
     actor, actor_mean = make_actor(policy, cfg.init_log_std, k)
     ck = load_torch(ckpt_path) if ckpt_path.is_file() else None
+    from s2r.domain_rand.transfer import TRANSFER_DIM
+
     base_in = privileged_dim + policy.config.proprio_dim
-    with_lang = ck is None or _critic_reads_lang(ck, base_in)
-    critic = make_critic(base_in + (policy.config.lang_dim if with_lang else 0), with_lang=with_lang)
+    ckeys = critic_keys(cfg, env_cfg.get("transfer"), ck, base_in)
+    widths = {"lang": policy.config.lang_dim, "transfer_draw": TRANSFER_DIM}
+    critic = make_critic(base_in + sum(widths.get(key, 0) for key in ckeys[2:]), keys=ckeys)
     loss_mod = ClipPPOLoss(actor, critic, clip_epsilon=cfg.clip, entropy_bonus=cfg.entropy_coef > 0,
                            entropy_coeff=cfg.entropy_coef or None, critic_coeff=1.0,
                            loss_critic_type="smooth_l1", normalize_advantage=True)
@@ -223,7 +237,8 @@ def train_ppo(policy: nn.Module, cfg, env_cfg: dict[str, Any], tasks: list[str],
     tables = {t: instruction_table(t) for t in tasks}
     env_cfg = dict(env_cfg, reward_mode=cfg.reward)  # the reward PPO maximises is a PPO setting
     env_fns = [functools.partial(make_ppo_env, tasks[i % len(tasks)], env_cfg, rand, tables[tasks[i % len(tasks)]],
-                                 cfg.through_success, privileged_dim, k) for i in range(cfg.workers)]
+                                 cfg.through_success, privileged_dim, k, "transfer_draw" in ckeys)
+               for i in range(cfg.workers)]
     remaining = cfg.total_frames - frames
     # the collector counts decisions; budgets are env steps (exact: episodes end on the time
     # limit, EPISODE_STEPS a multiple of k, unless a task's fail ends one inside a chunk)
@@ -260,6 +275,7 @@ def train_ppo(policy: nn.Module, cfg, env_cfg: dict[str, Any], tasks: list[str],
             if batches % cfg.ckpt_every == 0 or frames >= cfg.total_frames:
                 save_torch_atomic({"stage": "ppo", "frames": frames, "batches": batches,
                                    "actor": actor.state_dict(), "critic": critic.state_dict(),
+                                   "critic_keys": list(ckeys),
                                    "optimizer": opt.state_dict()}, ckpt_path)
             t_collect = time.time()
     finally:
