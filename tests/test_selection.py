@@ -8,7 +8,8 @@ import pytest
 from s2r.errors import S2RError
 from s2r.trainers.config import make_config
 from s2r.trainers.run import finished_stage
-from s2r.trainers.selection import choose, selection_markdown, summarize_validation
+from s2r.trainers.evaluate import pooled
+from s2r.trainers.selection import choose, selection_markdown
 
 
 def _eps(successes: list[bool], at_end: list[bool] | None = None) -> list[dict]:
@@ -17,16 +18,16 @@ def _eps(successes: list[bool], at_end: list[bool] | None = None) -> list[dict]:
 
 
 def test_choose_the_higher_validation_success_and_keep_ppo_on_a_tie():
-    bc = summarize_validation(_eps([True] * 97 + [False] * 3))
+    bc = pooled(_eps([True] * 97 + [False] * 3))
     assert bc["episodes"] == 100 and bc["success_at_end"] == pytest.approx(0.97)
-    worse = summarize_validation(_eps([True] * 95 + [False] * 5))
-    better = summarize_validation(_eps([True] * 99 + [False]))
+    worse = pooled(_eps([True] * 95 + [False] * 5))
+    better = pooled(_eps([True] * 99 + [False]))
     assert choose({"bc": bc, "ppo": worse}) == "bc"
     assert choose({"bc": bc, "ppo": better}) == "ppo"
     assert choose({"bc": bc, "ppo": dict(bc)}) == "ppo"
     # success_at_end decides before success_once
-    held = summarize_validation(_eps([True] * 97 + [False] * 3, [True] * 97 + [False] * 3))
-    reached_dropped = summarize_validation(_eps([True] * 100, [True] * 96 + [False] * 4))
+    held = pooled(_eps([True] * 97 + [False] * 3, [True] * 97 + [False] * 3))
+    reached_dropped = pooled(_eps([True] * 100, [True] * 96 + [False] * 4))
     assert choose({"bc": held, "ppo": reached_dropped}) == "bc"
 
 
@@ -37,7 +38,7 @@ def test_best_stage_follows_the_selection(tmp_path):
     (tmp_path / "checkpoints" / "ppo.pt").write_bytes(b"x")
     assert finished_stage(tmp_path) == "ppo"                    # no selection: PPO if it ran
     sel = {"chosen": "bc", "level": "L2", "episodes": 3, "seed_offset": 3_000_000,
-           "stages": {"bc": summarize_validation(_eps([True] * 3)), "ppo": summarize_validation(_eps([False] * 3))}}
+           "stages": {"bc": pooled(_eps([True] * 3)), "ppo": pooled(_eps([False] * 3))}}
     (tmp_path / "selection.json").write_text(json.dumps(sel))
     assert finished_stage(tmp_path) == "bc" and finished_stage(tmp_path, "ppo") == "ppo"
     assert "**bc**" in selection_markdown(sel) and "| ppo | 0.0% | 0.0% | 1.00 |" in selection_markdown(sel)

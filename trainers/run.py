@@ -308,7 +308,8 @@ def stage_select(cfg: TrainConfig, run_dir: Path, progress: bool) -> dict[str, A
     """Imitation and PPO on ``eval.select_episodes`` validation seeds per task at the training level;
     ``selection.json`` records both and the chosen stage. Each stage's results are kept under
     selection/ as soon as they exist, so a killed selection resumes with the other stage."""
-    from s2r.trainers.selection import SELECTION_FILE, choose, summarize_validation
+    from s2r.trainers.evaluate import pooled
+    from s2r.trainers.selection import SELECTION_FILE, choose
 
     part = run_dir / "selection"
     part.mkdir(exist_ok=True)
@@ -320,7 +321,7 @@ def stage_select(cfg: TrainConfig, run_dir: Path, progress: bool) -> dict[str, A
             results = training_level_episodes(cfg, run_dir, policy, name, stage, cfg.eval.select_episodes,
                                               cfg.eval.select_seed_offset, f"select {stage}", progress)
             write_json_atomic(f, {"results": results})
-        summaries[stage] = summarize_validation(json.loads(f.read_text())["results"])
+        summaries[stage] = pooled(json.loads(f.read_text())["results"])  # all tasks' episodes: one rate per stage
     sel = {"chosen": choose(summaries), "level": cfg.env.rand, "episodes": cfg.eval.select_episodes,
            "seed_offset": cfg.eval.select_seed_offset, "stages": summaries}
     write_json_atomic(run_dir / SELECTION_FILE, sel)

@@ -15,13 +15,6 @@ from typing import Any
 SELECTION_FILE = "selection.json"
 
 
-def summarize_validation(results: list[dict[str, Any]]) -> dict[str, float]:
-    """All tasks' validation episodes pooled: the selection compares one rate per stage."""
-    from s2r.trainers.evaluate import pooled
-
-    return pooled(results)
-
-
 def choose(summaries: dict[str, dict[str, float]]) -> str:
     """"bc" or "ppo": the higher validation success_at_end (the metric a held goal needs), then
     success_once; a tie keeps PPO, which the run trained last to improve on imitation."""
