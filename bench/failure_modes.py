@@ -5,6 +5,7 @@ and, for a policy with object points, how far its own cube / goal estimates were
 
     python bench/failure_modes.py runs/<run> [-n 100] [--rand L2] [--stage best] [--execute N]
     python bench/failure_modes.py runs/<run> --seeds 6,80,102     # only these evaluation seeds
+    python bench/failure_modes.py runs/<run> --rand L2+actuation  # a level plus transfer groups
 
 Episodes use the evaluation seeds (1,000,000..), so the outcome of seed s matches the run's
 ``eval/<stage>/PickCube-<level>.json``. Runs in this one process (one torch thread).
@@ -53,6 +54,8 @@ def _cm(v: np.ndarray) -> str:
 
 def main() -> int:
     from s2r.envs import TASKS, layout_field_at, make_env
+    from s2r.domain_rand.transfer import split_condition
+    from s2r.errors import S2RError
     from s2r.trainers.evaluate import eval_seeds, run_episode
     from s2r.trainers.run import finished_stage, load_policy
 
@@ -68,7 +71,11 @@ def main() -> int:
     torch.set_num_threads(1)
     policy, cfg = load_policy(a.run, a.stage)
     execute = a.execute or cfg.eval.execute_for(finished_stage(a.run, a.stage))
-    env = make_env(cfg.env.tasks[0], cfg.env.robot, cfg.env.cameras, a.rand,
+    try:
+        level, transfer = split_condition(a.rand)  # a level, optionally + transfer groups (L2+actuation)
+    except S2RError as e:
+        ap.error(str(e))
+    env = make_env(cfg.env.tasks[0], cfg.env.robot, cfg.env.cameras, level, transfer=transfer,
                    image_size=tuple(cfg.env.image_size), control_mode=cfg.env.control_mode)
     u = env.unwrapped
     point_errs = track_point_errors(policy, env)
