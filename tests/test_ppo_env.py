@@ -178,6 +178,26 @@ def test_ppo_smoke_collects_updates_and_checkpoints(tmp_path):
     assert all(p.requires_grad for p in pol.parameters())   # unfrozen again for later use
 
 
+def test_ppo_critic_keeps_fitting_after_the_actors_kl_stop(tmp_path):
+    """target_kl ends the actor's epochs of a batch; the critic still fits every minibatch of every
+    epoch (ppo.critic_full_epochs), with ClipPPOLoss's own critic loss."""
+    from s2r.trainers.ppo import train_ppo
+
+    pol = tiny_policy()
+    head = pol.state_dict()["head.out.weight"].clone()
+    # 10 decisions of 2 actions per batch, minibatches of 5: 2 per epoch, 3 epochs
+    cfg = dataclasses.replace(PPOSection(), total_frames=40, frames_per_batch=20, minibatch=10, epochs=3,
+                              critic_warmup_batches=1, bc_decay_frames=40, threads=1, target_kl=-1.0)
+    logged = []
+    train_ppo(pol, cfg, ENV, ["PickCube"], "L0", tmp_path / "ppo_last.pt", privileged_dim=20,
+              progress=False, log=lambda f, v: logged.append(v), execute=2)
+    warm, stopped = logged
+    assert warm["minibatches"] == 6 and warm["critic_minibatches"] == 6 and warm["kl_stop"] == 0.0
+    assert stopped["kl_stop"] == 1.0 and stopped["minibatches"] == 1 and stopped["critic_minibatches"] == 6
+    assert np.isfinite(stopped["loss_critic_after_stop"]) and "explained_variance" in stopped
+    assert not torch.equal(pol.state_dict()["head.out.weight"], head)   # the one actor step happened
+
+
 @pytest.mark.parametrize("points_coef", [0.0, 1.0])
 def test_ppo_trains_the_object_points_only_with_points_coef(tmp_path, points_coef):
     """ppo.points_coef > 0: the object-point losses on the collected frames (simulator labels) train

@@ -91,7 +91,9 @@ class PPOSection:
     init_log_std: float = -2.0           # log std of the exploration noise, in normalised action units
                                          # (at -1.0 the training episodes of a 97.6 % policy succeeded 77-80 %,
                                          # at -2.0 97 %: PPO sees the states it is evaluated in; docs/training.md)
-    target_kl: float = 0.05              # stop the epoch loop of a batch once approx. KL exceeds this
+    target_kl: float = 0.05              # stop the actor's epochs of a batch once approx. KL exceeds this
+    critic_full_epochs: bool = True      # the critic still fits all epochs after that stop (it used to stop
+                                         # too, after ~5 of 16 minibatches: a barely fitted value)
     bc_coef: float = 1.0                 # weight of ||actor - frozen imitation policy||², decays linearly
     bc_decay_frames: int = 48000         # ... to 0 over this many frames (at 12k, PPO once drifted from a
                                          # 95 % imitation policy to 86 % at L2; docs/training.md)

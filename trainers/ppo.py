@@ -321,14 +321,18 @@ def _update(data: TensorDict, actor_mean, critic, reference, loss_mod, gae, opt,
         ref = [ref_mod(*[flat.get(k)[i:i + 100] for k in keys])[0] for i in range(0, flat.numel(), 100)]
         flat.set("ref_loc_norm", torch.cat(ref))
     sums: dict[str, float] = {}
-    n_mb, stopped = 0, 0.0
+    n_mb, n_critic, stopped = 0, 0, 0.0
     params = [p for g in opt.param_groups for p in g["params"]]
     for _ in range(cfg.epochs):
-        if stopped:
-            break
         perm = torch.randperm(flat.numel())
         for i in range(0, flat.numel(), minibatch):
             mb = flat[perm[i:i + minibatch]]
+            if stopped and cfg.critic_full_epochs:
+                _critic_step(loss_mod, mb, opt, params, cfg.max_grad_norm, sums)
+                n_critic += 1
+                continue
+            if stopped:
+                break
             out = loss_mod(mb)
             loss = out["loss_critic"]
             if not critic_only:
@@ -347,17 +351,37 @@ def _update(data: TensorDict, actor_mean, critic, reference, loss_mod, gae, opt,
             loss.backward()
             torch.nn.utils.clip_grad_norm_(params, cfg.max_grad_norm)
             opt.step()
-            for k in ("loss_objective", "loss_critic", "loss_entropy", "kl_approx", "clip_fraction"):
+            for k in ("loss_objective", "loss_critic", "loss_entropy", "kl_approx", "clip_fraction",
+                      "explained_variance"):
                 if k in out.keys():
                     sums[k] = sums.get(k, 0.0) + float(out[k].detach().mean())
             n_mb += 1
             if not critic_only and float(out["kl_approx"].detach().mean()) > cfg.target_kl:
                 stopped = 1.0  # early stop (as in CleanRL's target_kl): the policy moved enough
-                break
+    critic_sums = {k: sums.pop(k) for k in ("critic_only_loss", "critic_only_ev") if k in sums}
     stats = {k: v / max(n_mb, 1) for k, v in sums.items()}
+    if n_critic:  # the critic's fit over the minibatches after the actor stopped
+        stats["loss_critic_after_stop"] = critic_sums["critic_only_loss"] / n_critic
+        if "critic_only_ev" in critic_sums:
+            stats["explained_variance_after_stop"] = critic_sums["critic_only_ev"] / n_critic
     stats.update(reward_mean=float(reward.mean()) / execute, success_step_frac=float(success.mean()),
                  success_rate=float(success[done].mean()) if done.any() else float("nan"),
                  episodes_done=float(done.sum()), bc_weight=bc_w, update_s=time.time() - t0,
                  log_std=float(actor_mean.module.log_std.detach().mean()),
-                 critic_only=float(critic_only), kl_stop=stopped, minibatches=float(n_mb))
+                 critic_only=float(critic_only), kl_stop=stopped, minibatches=float(n_mb),
+                 critic_minibatches=float(n_mb + n_critic))
     return stats
+
+
+def _critic_step(loss_mod, mb: TensorDict, opt, params: list, max_grad_norm: float, sums: dict[str, float]) -> None:
+    """One critic-only step (``ClipPPOLoss.loss_critic``) after the actor's KL stop: the stop bounds
+    how far the policy moves per batch, not how well the value fits, and an unfitted critic makes
+    the advantages noise. Only the critic's parameters get gradients here."""
+    loss, _, ev = loss_mod.loss_critic(mb)
+    opt.zero_grad(set_to_none=True)
+    loss.mean().backward()
+    torch.nn.utils.clip_grad_norm_(params, max_grad_norm)
+    opt.step()
+    sums["critic_only_loss"] = sums.get("critic_only_loss", 0.0) + float(loss.detach().mean())
+    if ev is not None:
+        sums["critic_only_ev"] = sums.get("critic_only_ev", 0.0) + float(ev.detach().mean())
