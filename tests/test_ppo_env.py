@@ -168,9 +168,9 @@ def test_ppo_smoke_collects_updates_and_checkpoints(tmp_path):
     # collected under transfer: the critic also reads the episode's draw (ppo.critic_transfer)
     from s2r.domain_rand.transfer import TRANSFER_DIM
 
-    assert ck["critic_keys"] == ["privileged", "proprio", "lang", "transfer_draw"]
+    assert ck["critic_keys"] == ["privileged", "proprio", "lang", "time_left", "transfer_draw"]
     first = next(v for n, v in ck["critic"].items() if n.endswith("weight"))
-    assert first.shape[1] == 20 + 25 + 384 + TRANSFER_DIM
+    assert first.shape[1] == 20 + 25 + 384 + 1 + TRANSFER_DIM
     # encoder frozen, head fine-tuned
     after = pol.state_dict()
     assert torch.equal(after["encoder.stem.0.weight"], before["encoder.stem.0.weight"])
@@ -245,7 +245,7 @@ def test_ppo_two_tasks_share_one_critic(tmp_path):
 
     critic = load_torch(tmp_path / "ppo_last.pt")["critic"]
     first = next(v for k, v in critic.items() if k.endswith("weight"))
-    assert first.shape[1] == priv + 25 + 384
+    assert first.shape[1] == priv + 25 + 384 + 1           # + the time left (ppo.critic_time)
 
 
 def test_seed_replay_mixes_failed_seeds_with_fresh_ones_reproducibly():
@@ -316,3 +316,34 @@ def test_ppo_env_collects_the_configured_reward(reward):
             assert bool((r > 0).all()) and bool((r <= 1).all())
     finally:
         env.close()
+
+
+def test_ppo_env_gives_the_critic_the_time_left_and_scales_the_reward():
+    """ppo.critic_time: ``time_left`` falls from 1 by one decision's share per step (25 decisions of 4
+    actions in a 100-step PickCube episode); ppo.reward_scale multiplies the collected reward."""
+    from s2r.trainers.ppo import instruction_table, make_ppo_env
+
+    kw = dict(ENV, cameras="front", image_size=[32, 32], reward_mode="normalized_dense")
+    plain = make_ppo_env("PickCube", kw, "L0", instruction_table("PickCube"), execute=4)
+    timed = make_ppo_env("PickCube", kw, "L0", instruction_table("PickCube"), execute=4, time_left=True,
+                         reward_scale=0.01)
+    try:
+        acts = torch.zeros(3, 16)
+        outs = []
+        for env in (plain, timed):
+            env.set_seed(0)
+            td = env.reset()
+            steps = []
+            for a in acts:
+                td["action"] = a
+                td = env.step(td)
+                steps.append(td["next"].clone())
+                td = td["next"]
+            outs.append(steps)
+        assert "time_left" not in outs[0][0].keys()
+        assert [round(float(s["time_left"]), 4) for s in outs[1]] == [0.96, 0.92, 0.88]
+        for p, t in zip(*outs):
+            assert float(t["reward"]) == pytest.approx(0.01 * float(p["reward"]), rel=1e-4)
+    finally:
+        plain.close()
+        timed.close()

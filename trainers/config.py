@@ -92,6 +92,10 @@ class PPOSection:
                                          # (at -1.0 the training episodes of a 97.6 % policy succeeded 77-80 %,
                                          # at -2.0 97 %: PPO sees the states it is evaluated in; docs/training.md)
     target_kl: float = 0.05              # stop the actor's epochs of a batch once approx. KL exceeds this
+    critic_time: bool = True             # the critic reads the share of the episode left (the value to go of a
+                                         # fixed-length episode depends on it; without it explained variance ~0)
+    reward_scale: float = 0.01           # rewards x this for PPO (RewardScaling): returns O(1), which a critic
+                                         # fits in tens of steps instead of hundreds; advantages are normalised
     critic_full_epochs: bool = True      # the critic still fits all epochs after that stop (it used to stop
                                          # too, after ~5 of 16 minibatches: a barely fitted value)
     bc_coef: float = 1.0                 # weight of ||actor - frozen imitation policy||², decays linearly
@@ -201,6 +205,9 @@ def validate(cfg: TrainConfig) -> None:
         raise S2RError(f"ppo.replay_prob must lie in [0, 1] and ppo.replay_probe be >= 0, got "
                        f"{cfg.ppo.replay_prob} and {cfg.ppo.replay_probe}.")
     _check_seed_ranges(cfg)
+    if not cfg.ppo.reward_scale > 0:
+        raise S2RError(f"ppo.reward_scale must be > 0 (it scales PPO's rewards for the critic), got "
+                       f"{cfg.ppo.reward_scale}.")
     if cfg.ppo.frames_per_batch % cfg.ppo.minibatch:
         raise S2RError("ppo.frames_per_batch must be a multiple of ppo.minibatch.")
     for name in ("execute_steps", "bc_execute_steps"):

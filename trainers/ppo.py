@@ -49,6 +49,18 @@ class LangLookup:
         return self.table[ids.long().clamp(0, self.table.shape[0] - 1)]
 
 
+class TimeLeft:
+    """``step_count`` (decisions taken) → share of the episode's decisions still to come (picklable,
+    for ``UnaryTransform``). Episodes run to a fixed time limit, so the value to go depends on the
+    time left as much as on the state; a critic without it cannot fit (explained variance ~0)."""
+
+    def __init__(self, decisions: int) -> None:
+        self.decisions = max(1, int(decisions))
+
+    def __call__(self, step_count: Tensor) -> Tensor:
+        return 1.0 - step_count.float() / self.decisions
+
+
 def instruction_table(task: str) -> Tensor:
     from s2r.envs import TASKS
     from s2r.language import embed_instructions
@@ -70,17 +82,20 @@ class PadTo:
 
 def make_ppo_env(task: str, env_kwargs: dict[str, Any], rand: str, lang_table: Tensor,
                  through_success: bool = True, privileged_dim: int = 0, execute: int = 1,
-                 transfer_draw: bool = False):
+                 transfer_draw: bool = False, time_left: bool = False, reward_scale: float = 1.0):
     """One worker's env: the task's TorchRL env + the instruction embedding under ``lang``
     (+ ``privileged`` zero-padded to ``privileged_dim`` when tasks of different layouts share the
     critic). ``through_success``: episodes run to the time limit, so holding the goal is rewarded.
     ``env_kwargs["transfer"]``: transfer randomization groups (``parse_transfer``) for collection;
     ``env_kwargs["seed_pool"]`` / ``["replay_prob"]``: episode seeds to replay (``SeedReplay``);
     ``env_kwargs["reward_mode"]``: the reward PPO maximises (ManiSkill's reward modes).
-    ``transfer_draw``: outputs carry the episode's transfer draw for the critic."""
+    ``transfer_draw``: outputs carry the episode's transfer draw for the critic; ``time_left``: the
+    share of the episode still to come (``TimeLeft``); ``reward_scale``: rewards times this
+    (``RewardScaling``), so the critic's targets are O(1)."""
     torch.set_num_threads(1)
-    from torchrl.envs.transforms import UnaryTransform
+    from torchrl.envs.transforms import RewardScaling, UnaryTransform
 
+    from s2r.envs import TASKS
     from s2r.envs.torchrl_env import make_torchrl_env
     from s2r.trainers.config import PPOSection
 
@@ -92,6 +107,12 @@ def make_ppo_env(task: str, env_kwargs: dict[str, Any], rand: str, lang_table: T
                            reward_mode=env_kwargs.get("reward_mode", PPOSection.reward), transfer_draw=transfer_draw)
     env = env.append_transform(UnaryTransform(in_keys=["instruction_id"], out_keys=["lang"],
                                               fn=LangLookup(lang_table)))
+    if time_left:
+        decisions = -(-TASKS.get(task).EPISODE_STEPS // max(1, int(execute)))
+        env = env.append_transform(UnaryTransform(in_keys=["step_count"], out_keys=["time_left"],
+                                                  fn=TimeLeft(decisions)))
+    if reward_scale != 1.0:
+        env = env.append_transform(RewardScaling(loc=0.0, scale=float(reward_scale)))
     own = int(env.observation_spec["privileged"].shape[-1])
     if privileged_dim > own:
         env = env.append_transform(UnaryTransform(in_keys=["privileged"], out_keys=["privileged"],
@@ -160,7 +181,8 @@ def make_actor(policy: nn.Module, init_log_std: float, execute: int = 1):
 
 def make_critic(in_dim: int, hidden: int = 256, keys: tuple[str, ...] = ("privileged", "proprio", "lang")):
     """Value of ``keys``: privileged state, proprio, the instruction embedding (it tells the tasks
-    apart when several share the critic) and, with ``ppo.transfer``, the episode's transfer draw."""
+    apart when several share the critic), the time left (``ppo.critic_time``) and, with
+    ``ppo.transfer``, the episode's transfer draw."""
     from torchrl.modules import MLP, ValueOperator
 
     mlp = MLP(in_features=in_dim, out_features=1, num_cells=[hidden, hidden], activation_class=nn.Tanh)
@@ -179,7 +201,8 @@ def critic_keys(cfg, transfer: Any, ckpt: dict | None, without_lang: int) -> tup
     from s2r.domain_rand.transfer import parse_transfer
 
     sees = cfg.critic_transfer and bool(parse_transfer(transfer).groups())
-    return ("privileged", "proprio", "lang") + (("transfer_draw",) if sees else ())
+    return (("privileged", "proprio", "lang") + (("time_left",) if cfg.critic_time else ())
+            + (("transfer_draw",) if sees else ()))
 
 
 def bc_weight(cfg, frames: int) -> float:
@@ -212,7 +235,7 @@ def train_ppo(policy: nn.Module, cfg, env_cfg: dict[str, Any], tasks: list[str],
 
     base_in = privileged_dim + policy.config.proprio_dim
     ckeys = critic_keys(cfg, env_cfg.get("transfer"), ck, base_in)
-    widths = {"lang": policy.config.lang_dim, "transfer_draw": TRANSFER_DIM}
+    widths = {"lang": policy.config.lang_dim, "transfer_draw": TRANSFER_DIM, "time_left": 1}
     critic = make_critic(base_in + sum(widths.get(key, 0) for key in ckeys[2:]), keys=ckeys)
     loss_mod = ClipPPOLoss(actor, critic, clip_epsilon=cfg.clip, entropy_bonus=cfg.entropy_coef > 0,
                            entropy_coeff=cfg.entropy_coef or None, critic_coeff=1.0,
@@ -237,7 +260,8 @@ def train_ppo(policy: nn.Module, cfg, env_cfg: dict[str, Any], tasks: list[str],
     tables = {t: instruction_table(t) for t in tasks}
     env_cfg = dict(env_cfg, reward_mode=cfg.reward)  # the reward PPO maximises is a PPO setting
     env_fns = [functools.partial(make_ppo_env, tasks[i % len(tasks)], env_cfg, rand, tables[tasks[i % len(tasks)]],
-                                 cfg.through_success, privileged_dim, k, "transfer_draw" in ckeys)
+                                 cfg.through_success, privileged_dim, k, "transfer_draw" in ckeys,
+                                 "time_left" in ckeys, cfg.reward_scale)
                for i in range(cfg.workers)]
     remaining = cfg.total_frames - frames
     # the collector counts decisions; budgets are env steps (exact: episodes end on the time
@@ -265,7 +289,8 @@ def train_ppo(policy: nn.Module, cfg, env_cfg: dict[str, Any], tasks: list[str],
             batches += 1
             stats = _update(data, actor_mean, critic, reference, loss_mod, gae, opt, cfg,
                             critic_only=batches <= cfg.critic_warmup_batches, bc_w=bc_weight(cfg, frames - n),
-                            minibatch=max(1, cfg.minibatch // k), execute=k)
+                            minibatch=max(1, cfg.minibatch // k), execute=k,
+                            finite_horizon="time_left" in ckeys and cfg.through_success)
             stats["env_steps_per_s"] = n / max(collect_s, 1e-9)
             collector.update_policy_weights_()
             log(frames, stats)
@@ -305,14 +330,18 @@ def _points_term(actor_mean, mb: TensorDict) -> tuple[Tensor, Tensor]:
 
 
 def _update(data: TensorDict, actor_mean, critic, reference, loss_mod, gae, opt, cfg, *, critic_only: bool,
-            bc_w: float, minibatch: int, execute: int = 1) -> dict[str, float]:
+            bc_w: float, minibatch: int, execute: int = 1, finite_horizon: bool = False) -> dict[str, float]:
+    """One PPO update on a collected batch. ``finite_horizon``: the critic knows the time left and
+    episodes end only at the time limit (or a task's fail), so an episode's end is final for GAE
+    (nothing to bootstrap: the value there is 0); otherwise every end is bootstrapped through."""
     t0 = time.time()
     data = data.clone()
     success = data.get(("next", "success")).float().reshape(-1)
     done = data.get(("next", "done")).reshape(-1)
     reward = data.get(("next", "reward")).reshape(-1)
     # Success ends an episode but is not a failure state: bootstrap through it.
-    data.set(("next", "terminated"), torch.zeros_like(data.get(("next", "terminated"))))
+    ends = data.get(("next", "done")) if finite_horizon else torch.zeros_like(data.get(("next", "terminated")))
+    data.set(("next", "terminated"), ends.clone())
     with torch.no_grad():
         gae(data)
         flat = data.reshape(-1)
@@ -364,7 +393,7 @@ def _update(data: TensorDict, actor_mean, critic, reference, loss_mod, gae, opt,
         stats["loss_critic_after_stop"] = critic_sums["critic_only_loss"] / n_critic
         if "critic_only_ev" in critic_sums:
             stats["explained_variance_after_stop"] = critic_sums["critic_only_ev"] / n_critic
-    stats.update(reward_mean=float(reward.mean()) / execute, success_step_frac=float(success.mean()),
+    stats.update(reward_mean=float(reward.mean()) / execute / cfg.reward_scale, success_step_frac=float(success.mean()),
                  success_rate=float(success[done].mean()) if done.any() else float("nan"),
                  episodes_done=float(done.sum()), bc_weight=bc_w, update_s=time.time() - t0,
                  log_std=float(actor_mean.module.log_std.detach().mean()),
