@@ -11,7 +11,12 @@ from s2r.trainers.config import TrainConfig, make_config
 def test_defaults_match_the_issue():
     cfg = make_config()
     assert cfg.env.tasks == ["PickCube"] and cfg.env.robot == "panda" and cfg.env.cameras == "stereo"
-    assert cfg.eval.levels == ["L0", "L1", "L2", "L3"] and cfg.eval.episodes >= 100
+    # L0-L3, and L2 under the actuation randomization PPO collects in
+    assert cfg.eval.levels == ["L0", "L1", "L2", "L3", "L2+actuation"] and cfg.eval.episodes >= 100
+    from s2r.trainers.run import ppo_condition
+
+    assert cfg.ppo.transfer == "actuation" and ppo_condition(cfg) == "L2+actuation"
+    assert ppo_condition(make_config("default", ["ppo.transfer=none"])) == "L2"
     assert cfg.policy["name"] == "chunk_vla"
 
 

@@ -61,10 +61,10 @@ class BCSection:
 @dataclass
 class PPOSection:
     enabled: bool = True
-    total_frames: int = 96000            # env steps (docs/training.md: 48k frames in batches of 400 once fell
-                                         # from 95 to 86 % at L2; 96k in batches of 2000 went 95 -> 97.5 %)
-    transfer: str = "none"               # transfer randomization while collecting (none, all, or a comma list
-                                         # of physics, actuation, sensor): PPO sees what the demos lack
+    total_frames: int = 192000           # env steps: 48 batches of 4000 (docs/training.md, "PPO under actuation")
+    transfer: str = "actuation"          # transfer randomization while collecting (none, all, or a comma list
+                                         # of physics, actuation, sensor): PPO sees what the demos lack; under
+                                         # actuation (0-2 steps of latency) it raised L2+actuation 78.6 -> 83.6 %
     critic_transfer: bool = True         # with transfer on, the critic also reads the episode's draw (latency,
                                          # noise, masses): an unobserved 2-step latency halves success, and a
                                          # critic blind to it credits that to the actions
@@ -76,11 +76,11 @@ class PPOSection:
                                          # "normalized_dense" (ManiSkill's shaped reward / 5: PPO traded success
                                          # for speed with it, 97.6 -> 95.2 % at L2; docs/training.md)
     through_success: bool = True         # episodes run to the time limit: holding success is rewarded
-    frames_per_batch: int = 2000         # 20 episodes per update: a 95 % policy fails in few of them, and
-                                         # advantages normalised over 4 episodes made PPO a random walk
+    frames_per_batch: int = 4000         # 40 episodes per update: advantages normalised over 4 episodes made
+                                         # PPO a random walk (docs/training.md, "Larger PPO batches")
     workers: int = 2                     # collector worker processes (1 torch thread each)
     epochs: int = 4
-    minibatch: int = 500
+    minibatch: int = 1000
     lr: float = 3e-5                     # actor (fine-tuning: small)
     critic_lr: float = 1e-3
     critic_warmup_batches: int = 2       # first batches train the critic only
@@ -112,7 +112,8 @@ class PPOSection:
 
 @dataclass
 class EvalSection:
-    levels: list[str] = field(default_factory=lambda: ["L0", "L1", "L2", "L3"])  # may add transfer: L2+actuation
+    # levels, and conditions with transfer randomization: L2+actuation is where PPO (ppo.transfer) adds most
+    levels: list[str] = field(default_factory=lambda: ["L0", "L1", "L2", "L3", "L2+actuation"])
     episodes: int = 100                  # per level
     seed_offset: int = 1_000_000         # held-out seeds: seed_offset + i, disjoint from demo seeds
     workers: int = 2

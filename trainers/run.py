@@ -286,18 +286,28 @@ def replay_pool(cfg: TrainConfig, run_dir: Path, policy: torch.nn.Module, name: 
     results = training_level_episodes(cfg, run_dir, policy, name, "bc", cfg.ppo.replay_probe,
                                       cfg.ppo.replay_seed_offset, "probe", progress)
     seeds = sorted({int(r["seed"]) for r in results if not r["success_at_end"]})
-    write_json_atomic(path, {"probe": cfg.ppo.replay_probe, "level": cfg.env.rand, "seeds": seeds,
+    write_json_atomic(path, {"probe": cfg.ppo.replay_probe, "level": ppo_condition(cfg), "seeds": seeds,
                              "success_at_end": pooled(results)["success_at_end"]})
     return seeds
+
+
+def ppo_condition(cfg: TrainConfig) -> str:
+    """The condition PPO collects in: the training level plus ``ppo.transfer``'s groups
+    (``L2+actuation``), or the level alone."""
+    from s2r.domain_rand.transfer import parse_transfer
+
+    groups = parse_transfer(cfg.ppo.transfer).groups()
+    return cfg.env.rand + ("+" + ",".join(groups) if groups else "")
 
 
 def training_level_episodes(cfg: TrainConfig, run_dir: Path, policy: torch.nn.Module, name: str, stage: str,
                             episodes: int, seed_offset: int, tag: str, progress: bool) -> list[dict]:
     """``policy`` (a ``stage`` checkpoint: its chunk execution) on ``episodes`` seeds per task from
-    ``seed_offset`` at the training level, without videos: the replay probe and the selection."""
+    ``seed_offset`` in PPO's condition (``ppo_condition``: the training level, plus the transfer
+    randomization PPO trains under), without videos: the replay probe and the selection."""
     from s2r.trainers.evaluate import evaluate_policy
 
-    return evaluate_policy(policy, name, tasks=cfg.env.tasks, levels=[cfg.env.rand], episodes=episodes,
+    return evaluate_policy(policy, name, tasks=cfg.env.tasks, levels=[ppo_condition(cfg)], episodes=episodes,
                            env=env_kwargs(cfg), seed_offset=seed_offset, workers=cfg.eval.workers,
                            execute_steps=min(cfg.eval.execute_for(stage), policy.config.chunk),
                            video_dir=run_dir / "videos", videos=0, video_level=cfg.env.rand, tag=tag,
@@ -322,7 +332,7 @@ def stage_select(cfg: TrainConfig, run_dir: Path, progress: bool) -> dict[str, A
                                               cfg.eval.select_seed_offset, f"select {stage}", progress)
             write_json_atomic(f, {"results": results})
         summaries[stage] = pooled(json.loads(f.read_text())["results"])  # all tasks' episodes: one rate per stage
-    sel = {"chosen": choose(summaries), "level": cfg.env.rand, "episodes": cfg.eval.select_episodes,
+    sel = {"chosen": choose(summaries), "level": ppo_condition(cfg), "episodes": cfg.eval.select_episodes,
            "seed_offset": cfg.eval.select_seed_offset, "stages": summaries}
     write_json_atomic(run_dir / SELECTION_FILE, sel)
     print(f"[s2r train] ships {sel['chosen']}: validation success_at_end imitation "
