@@ -339,7 +339,8 @@ def _update(data: TensorDict, actor_mean, critic, reference, loss_mod, gae, opt,
     success = data.get(("next", "success")).float().reshape(-1)
     done = data.get(("next", "done")).reshape(-1)
     reward = data.get(("next", "reward")).reshape(-1)
-    # Success ends an episode but is not a failure state: bootstrap through it.
+    # Success is not a failure state: a time-blind critic bootstraps through every end (success,
+    # time limit); a time-aware one treats the fixed time limit (or a task's fail) as final.
     ends = data.get(("next", "done")) if finite_horizon else torch.zeros_like(data.get(("next", "terminated")))
     data.set(("next", "terminated"), ends.clone())
     with torch.no_grad():
