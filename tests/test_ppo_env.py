@@ -168,9 +168,9 @@ def test_ppo_smoke_collects_updates_and_checkpoints(tmp_path):
     # collected under transfer: the critic also reads the episode's draw (ppo.critic_transfer)
     from s2r.domain_rand.transfer import TRANSFER_DIM
 
-    assert ck["critic_keys"] == ["privileged", "proprio", "lang", "time_left", "transfer_draw"]
+    assert ck["critic_keys"] == ["privileged", "proprio", "lang", "transfer_draw"]
     first = next(v for n, v in ck["critic"].items() if n.endswith("weight"))
-    assert first.shape[1] == 20 + 25 + 384 + 1 + TRANSFER_DIM
+    assert first.shape[1] == 20 + 25 + 384 + TRANSFER_DIM
     # encoder frozen, head fine-tuned
     after = pol.state_dict()
     assert torch.equal(after["encoder.stem.0.weight"], before["encoder.stem.0.weight"])
@@ -187,7 +187,8 @@ def test_ppo_critic_keeps_fitting_after_the_actors_kl_stop(tmp_path):
     head = pol.state_dict()["head.out.weight"].clone()
     # 10 decisions of 2 actions per batch, minibatches of 5: 2 per epoch, 3 epochs
     cfg = dataclasses.replace(PPOSection(), total_frames=40, frames_per_batch=20, minibatch=10, epochs=3,
-                              critic_warmup_batches=1, bc_decay_frames=40, threads=1, target_kl=-1.0)
+                              critic_warmup_batches=1, bc_decay_frames=40, threads=1, target_kl=-1.0,
+                              critic_full_epochs=True, critic_time=True, reward_scale=0.01)
     logged = []
     train_ppo(pol, cfg, ENV, ["PickCube"], "L0", tmp_path / "ppo_last.pt", privileged_dim=20,
               progress=False, log=lambda f, v: logged.append(v), execute=2)
@@ -196,6 +197,9 @@ def test_ppo_critic_keeps_fitting_after_the_actors_kl_stop(tmp_path):
     assert stopped["kl_stop"] == 1.0 and stopped["minibatches"] == 1 and stopped["critic_minibatches"] == 6
     assert np.isfinite(stopped["loss_critic_after_stop"]) and "explained_variance" in stopped
     assert not torch.equal(pol.state_dict()["head.out.weight"], head)   # the one actor step happened
+    from s2r.io import load_torch
+
+    assert load_torch(tmp_path / "ppo_last.pt")["critic_keys"] == ["privileged", "proprio", "lang", "time_left"]
 
 
 @pytest.mark.parametrize("points_coef", [0.0, 1.0])
@@ -245,7 +249,7 @@ def test_ppo_two_tasks_share_one_critic(tmp_path):
 
     critic = load_torch(tmp_path / "ppo_last.pt")["critic"]
     first = next(v for k, v in critic.items() if k.endswith("weight"))
-    assert first.shape[1] == priv + 25 + 384 + 1           # + the time left (ppo.critic_time)
+    assert first.shape[1] == priv + 25 + 384
 
 
 def test_seed_replay_mixes_failed_seeds_with_fresh_ones_reproducibly():

@@ -92,12 +92,13 @@ class PPOSection:
                                          # (at -1.0 the training episodes of a 97.6 % policy succeeded 77-80 %,
                                          # at -2.0 97 %: PPO sees the states it is evaluated in; docs/training.md)
     target_kl: float = 0.05              # stop the actor's epochs of a batch once approx. KL exceeds this
-    critic_time: bool = True             # the critic reads the share of the episode left (the value to go of a
-                                         # fixed-length episode depends on it; without it explained variance ~0)
-    reward_scale: float = 0.01           # rewards x this for PPO (RewardScaling): returns O(1), which a critic
-                                         # fits in tens of steps instead of hundreds; advantages are normalised
-    critic_full_epochs: bool = True      # the critic still fits all epochs after that stop (it used to stop
-                                         # too, after ~5 of 16 minibatches: a barely fitted value)
+    critic_time: bool = False            # True: the critic reads the share of the episode left and an episode's
+                                         # end is final for GAE (its explained variance 0.84 against ~0.001)
+    reward_scale: float = 1.0            # rewards x this for PPO (RewardScaling; 0.01 makes returns O(1))
+    critic_full_epochs: bool = False     # True: the critic still fits all epochs after the actor's KL stop.
+                                         # The three off: a run with them on (docs/training.md, default run
+                                         # ff398c7) overshot target_kl and lost 7 validation points under
+                                         # actuation, the run with them off (P1, Q) gained
     bc_coef: float = 1.0                 # weight of ||actor - frozen imitation policy||², decays linearly
     bc_decay_frames: int = 48000         # ... to 0 over this many frames (at 12k, PPO once drifted from a
                                          # 95 % imitation policy to 86 % at L2; docs/training.md)
