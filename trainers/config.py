@@ -96,9 +96,9 @@ class PPOSection:
                                          # end is final for GAE (its explained variance 0.84 against ~0.001)
     reward_scale: float = 1.0            # rewards x this for PPO (RewardScaling; 0.01 makes returns O(1))
     critic_full_epochs: bool = False     # True: the critic still fits all epochs after the actor's KL stop.
-                                         # The three off: a run with them on (docs/training.md, default run
-                                         # ff398c7) overshot target_kl and lost 7 validation points under
-                                         # actuation, the run with them off (P1, Q) gained
+                                         # The three off: from one checkpoint, on they lowered L2+actuation
+                                         # (82.2 -> 78.8 % at_end), off it tied (81.6 %); off, from another
+                                         # checkpoint, PPO raised it 78.6 -> 83.6 % (docs/training.md)
     bc_coef: float = 1.0                 # weight of ||actor - frozen imitation policy||², decays linearly
     bc_decay_frames: int = 48000         # ... to 0 over this many frames (at 12k, PPO once drifted from a
                                          # 95 % imitation policy to 86 % at L2; docs/training.md)
