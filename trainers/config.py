@@ -65,6 +65,7 @@ class PPOSection:
     transfer: str = "actuation"          # transfer randomization while collecting (none, all, or a comma list
                                          # of physics, actuation, sensor): PPO sees what the demos lack; under
                                          # actuation (0-2 steps of latency) it raised L2+actuation 78.6 -> 83.6 %
+                                         # from one checkpoint and tied from another (docs/training.md)
     critic_transfer: bool = True         # with transfer on, the critic also reads the episode's draw (latency,
                                          # noise, masses): an unobserved 2-step latency halves success, and a
                                          # critic blind to it credits that to the actions
