@@ -47,13 +47,13 @@ def main(argv: list[str] | None = None) -> int:
 def _splitter(key: str):
     """seed -> "key=value": the value of transfer ``key`` that the episode of that seed drew (the
     draw depends on the seed alone, domain_rand.transfer.TransferState)."""
-    from s2r.domain_rand.transfer import TRANSFER, TransferState, parse_transfer
+    from s2r.domain_rand.transfer import TRANSFER, TRANSFER_KEYS, TransferState, parse_transfer
     from s2r.errors import S2RError
 
     group = next((g for g, keys in TRANSFER.items() if key in keys), None)
     if group is None:
         raise S2RError(f"--by {key!r} is not a transfer value; accepted: "
-                       f"{', '.join(k for keys in TRANSFER.values() for k in keys)}.")
+                       f"{', '.join(TRANSFER_KEYS)}.")
     state = TransferState(parse_transfer(group))
     rng, name = TRANSFER[group][key], key.removeprefix("transfer.")
 

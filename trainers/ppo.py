@@ -233,10 +233,10 @@ def train_ppo(policy: nn.Module, cfg, env_cfg: dict[str, Any], tasks: list[str],
     ck = load_torch(ckpt_path) if ckpt_path.is_file() else None
     from s2r.domain_rand.transfer import TRANSFER_DIM
 
-    base_in = privileged_dim + policy.config.proprio_dim
-    ckeys = critic_keys(cfg, env_cfg.get("transfer"), ck, base_in)
-    widths = {"lang": policy.config.lang_dim, "transfer_draw": TRANSFER_DIM, "time_left": 1}
-    critic = make_critic(base_in + sum(widths.get(key, 0) for key in ckeys[2:]), keys=ckeys)
+    widths = {"privileged": privileged_dim, "proprio": policy.config.proprio_dim, "lang": policy.config.lang_dim,
+              "time_left": 1, "transfer_draw": TRANSFER_DIM}
+    ckeys = critic_keys(cfg, env_cfg.get("transfer"), ck, widths["privileged"] + widths["proprio"])
+    critic = make_critic(sum(widths[key] for key in ckeys), keys=ckeys)
     loss_mod = ClipPPOLoss(actor, critic, clip_epsilon=cfg.clip, entropy_bonus=cfg.entropy_coef > 0,
                            entropy_coeff=cfg.entropy_coef or None, critic_coeff=1.0,
                            loss_critic_type="smooth_l1", normalize_advantage=True)
@@ -351,6 +351,7 @@ def _update(data: TensorDict, actor_mean, critic, reference, loss_mod, gae, opt,
         ref = [ref_mod(*[flat.get(k)[i:i + 100] for k in keys])[0] for i in range(0, flat.numel(), 100)]
         flat.set("ref_loc_norm", torch.cat(ref))
     sums: dict[str, float] = {}
+    critic_sums: dict[str, float] = {}  # the critic-only steps after the actor's KL stop
     n_mb, n_critic, stopped = 0, 0, 0.0
     params = [p for g in opt.param_groups for p in g["params"]]
     for _ in range(cfg.epochs):
@@ -358,7 +359,7 @@ def _update(data: TensorDict, actor_mean, critic, reference, loss_mod, gae, opt,
         for i in range(0, flat.numel(), minibatch):
             mb = flat[perm[i:i + minibatch]]
             if stopped and cfg.critic_full_epochs:
-                _critic_step(loss_mod, mb, opt, params, cfg.max_grad_norm, sums)
+                _critic_step(loss_mod, mb, opt, params, cfg.max_grad_norm, critic_sums)
                 n_critic += 1
                 continue
             if stopped:
@@ -388,12 +389,8 @@ def _update(data: TensorDict, actor_mean, critic, reference, loss_mod, gae, opt,
             n_mb += 1
             if not critic_only and float(out["kl_approx"].detach().mean()) > cfg.target_kl:
                 stopped = 1.0  # early stop (as in CleanRL's target_kl): the policy moved enough
-    critic_sums = {k: sums.pop(k) for k in ("critic_only_loss", "critic_only_ev") if k in sums}
     stats = {k: v / max(n_mb, 1) for k, v in sums.items()}
-    if n_critic:  # the critic's fit over the minibatches after the actor stopped
-        stats["loss_critic_after_stop"] = critic_sums["critic_only_loss"] / n_critic
-        if "critic_only_ev" in critic_sums:
-            stats["explained_variance_after_stop"] = critic_sums["critic_only_ev"] / n_critic
+    stats.update({f"{k}_after_stop": v / n_critic for k, v in critic_sums.items()})
     stats.update(reward_mean=float(reward.mean()) / execute / cfg.reward_scale, success_step_frac=float(success.mean()),
                  success_rate=float(success[done].mean()) if done.any() else float("nan"),
                  episodes_done=float(done.sum()), bc_weight=bc_w, update_s=time.time() - t0,
@@ -412,6 +409,6 @@ def _critic_step(loss_mod, mb: TensorDict, opt, params: list, max_grad_norm: flo
     loss.mean().backward()
     torch.nn.utils.clip_grad_norm_(params, max_grad_norm)
     opt.step()
-    sums["critic_only_loss"] = sums.get("critic_only_loss", 0.0) + float(loss.detach().mean())
+    sums["loss_critic"] = sums.get("loss_critic", 0.0) + float(loss.detach().mean())
     if ev is not None:
-        sums["critic_only_ev"] = sums.get("critic_only_ev", 0.0) + float(ev.detach().mean())
+        sums["explained_variance"] = sums.get("explained_variance", 0.0) + float(ev.detach().mean())
