@@ -149,7 +149,8 @@ def test_ppo_smoke_collects_updates_and_checkpoints(tmp_path):
     pol = tiny_policy()
     before = {k: v.clone() for k, v in pol.state_dict().items()}
     cfg = dataclasses.replace(PPOSection(), total_frames=40, frames_per_batch=20, minibatch=10, epochs=1,
-                              critic_warmup_batches=1, bc_decay_frames=40, threads=1, target_kl=10.0)
+                              critic_warmup_batches=1, bc_decay_frames=40, threads=1, target_kl=10.0,
+                              adaptive_lr=True)
     logged = []
     ckpt = tmp_path / "ppo_last.pt"
     # collected under actuation randomization (latency + action noise), as ppo.transfer=actuation does
@@ -160,6 +161,8 @@ def test_ppo_smoke_collects_updates_and_checkpoints(tmp_path):
     assert first["critic_only"] == 1.0 and second["critic_only"] == 0.0
     assert second["env_steps_per_s"] > 0 and np.isfinite(second["loss_objective"])
     assert "bc_term" in second and 0 < second["bc_weight"] <= 1
+    # the critic-only batch leaves the actor's lr; the actor's batch moved KL far below the target
+    assert first["lr_actor"] == pytest.approx(cfg.lr) and second["lr_actor"] == pytest.approx(1.5 * cfg.lr)
     # the workers collect ppo.reward (sparse by default): 0 without a success, where the shaped
     # reward's reach term is positive on every step
     assert first["reward_mean"] == 0.0 and second["reward_mean"] == 0.0
@@ -351,3 +354,16 @@ def test_ppo_env_gives_the_critic_the_time_left_and_scales_the_reward():
     finally:
         plain.close()
         timed.close()
+
+
+def test_adaptive_lr_holds_each_batch_near_the_target_kl():
+    """Above twice the target the actor's lr shrinks, below half of it it grows, in between it
+    stays; the bounds hold."""
+    from s2r.trainers.ppo import adapt_lr
+
+    cfg = dataclasses.replace(PPOSection(), target_kl=0.05, lr_min=1e-6, lr_max=1e-4)
+    assert adapt_lr(3e-5, 0.7, cfg) == pytest.approx(2e-5)
+    assert adapt_lr(3e-5, 0.01, cfg) == pytest.approx(4.5e-5)
+    assert adapt_lr(3e-5, 0.05, cfg) == pytest.approx(3e-5)
+    assert adapt_lr(1.2e-6, 1.0, cfg) == pytest.approx(1e-6)
+    assert adapt_lr(9e-5, 0.0, cfg) == pytest.approx(1e-4)

@@ -51,6 +51,8 @@ def test_bad_overrides_are_user_errors():
     with pytest.raises(S2RError, match="ppo.reward: unknown reward 'success'; accepted: normalized_dense, sparse"):
         make_config("default", ["ppo.reward=success"])
     assert make_config("default", ["ppo.reward=sparse"]).ppo.reward == "sparse"
+    with pytest.raises(S2RError, match="lr_min <= lr_max"):
+        make_config("default", ["ppo.lr_min=1e-3", "ppo.lr_max=1e-4"])
 
 
 def test_imitation_and_ppo_execute_chunks():

@@ -93,6 +93,10 @@ class PPOSection:
                                          # (at -1.0 the training episodes of a 97.6 % policy succeeded 77-80 %,
                                          # at -2.0 97 %: PPO sees the states it is evaluated in; docs/training.md)
     target_kl: float = 0.05              # stop the actor's epochs of a batch once approx. KL exceeds this
+    adaptive_lr: bool = False            # True: after each batch the actor's lr is divided by 1.5 if the batch
+                                         # moved KL above 2 x target_kl, multiplied by 1.5 below half of it
+    lr_min: float = 1e-7                 # bounds of the adaptive actor lr
+    lr_max: float = 3e-4
     critic_time: bool = False            # True: the critic reads the share of the episode left and an episode's
                                          # end is final for GAE (its explained variance 0.84 against ~0.001)
     reward_scale: float = 1.0            # rewards x this for PPO (RewardScaling; 0.01 makes returns O(1))
@@ -211,6 +215,9 @@ def validate(cfg: TrainConfig) -> None:
     if not cfg.ppo.reward_scale > 0:
         raise S2RError(f"ppo.reward_scale must be > 0 (it scales PPO's rewards for the critic), got "
                        f"{cfg.ppo.reward_scale}.")
+    if not 0 < cfg.ppo.lr_min <= cfg.ppo.lr_max:
+        raise S2RError(f"ppo.lr_min and ppo.lr_max bound the adaptive actor learning rate and need "
+                       f"0 < lr_min <= lr_max, got {cfg.ppo.lr_min} and {cfg.ppo.lr_max}.")
     if cfg.ppo.frames_per_batch % cfg.ppo.minibatch:
         raise S2RError("ppo.frames_per_batch must be a multiple of ppo.minibatch.")
     for name in ("execute_steps", "bc_execute_steps"):

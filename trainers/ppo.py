@@ -205,6 +205,20 @@ def critic_keys(cfg, transfer: Any, ckpt: dict | None, without_lang: int) -> tup
             + (("transfer_draw",) if sees else ()))
 
 
+def adapt_lr(lr: float, kl: float, cfg) -> float:
+    """The actor's next learning rate from how far this batch's update moved it (``ppo.adaptive_lr``):
+    Adam steps every parameter by about ``lr`` whatever its gradient, so how far an update moves
+    the policy depends on the network, not on ``lr`` alone (from one imitation checkpoint a batch
+    moved KL ~0.02, from another 0.1-2.7 at the same ``lr``). Dividing by 1.5 above twice
+    ``target_kl`` and multiplying by 1.5 below half of it (rsl_rl's schedule) holds each batch's
+    move near ``target_kl``."""
+    if kl > 2.0 * cfg.target_kl:
+        lr /= 1.5
+    elif kl < 0.5 * cfg.target_kl:
+        lr *= 1.5
+    return float(min(max(lr, cfg.lr_min), cfg.lr_max))
+
+
 def bc_weight(cfg, frames: int) -> float:
     if cfg.bc_decay_frames <= 0:
         return cfg.bc_coef
@@ -292,6 +306,9 @@ def train_ppo(policy: nn.Module, cfg, env_cfg: dict[str, Any], tasks: list[str],
                             minibatch=max(1, cfg.minibatch // k), execute=k,
                             finite_horizon="time_left" in ckeys and cfg.through_success)
             stats["env_steps_per_s"] = n / max(collect_s, 1e-9)
+            if cfg.adaptive_lr and not stats["critic_only"]:
+                opt.param_groups[0]["lr"] = adapt_lr(opt.param_groups[0]["lr"], stats["kl_last"], cfg)
+            stats["lr_actor"] = float(opt.param_groups[0]["lr"])
             collector.update_policy_weights_()
             log(frames, stats)
             bar.update(n)
@@ -352,7 +369,7 @@ def _update(data: TensorDict, actor_mean, critic, reference, loss_mod, gae, opt,
         flat.set("ref_loc_norm", torch.cat(ref))
     sums: dict[str, float] = {}
     critic_sums: dict[str, float] = {}  # the critic-only steps after the actor's KL stop
-    n_mb, n_critic, stopped = 0, 0, 0.0
+    n_mb, n_critic, stopped, kl_last = 0, 0, 0.0, 0.0
     params = [p for g in opt.param_groups for p in g["params"]]
     for _ in range(cfg.epochs):
         perm = torch.randperm(flat.numel())
@@ -387,7 +404,8 @@ def _update(data: TensorDict, actor_mean, critic, reference, loss_mod, gae, opt,
                 if k in out.keys():
                     sums[k] = sums.get(k, 0.0) + float(out[k].detach().mean())
             n_mb += 1
-            if not critic_only and float(out["kl_approx"].detach().mean()) > cfg.target_kl:
+            kl_last = float(out["kl_approx"].detach().mean())
+            if not critic_only and kl_last > cfg.target_kl:
                 stopped = 1.0  # early stop (as in CleanRL's target_kl): the policy moved enough
     stats = {k: v / max(n_mb, 1) for k, v in sums.items()}
     stats.update({f"{k}_after_stop": v / n_critic for k, v in critic_sums.items()})
@@ -396,7 +414,7 @@ def _update(data: TensorDict, actor_mean, critic, reference, loss_mod, gae, opt,
                  episodes_done=float(done.sum()), bc_weight=bc_w, update_s=time.time() - t0,
                  log_std=float(actor_mean.module.log_std.detach().mean()),
                  critic_only=float(critic_only), kl_stop=stopped, minibatches=float(n_mb),
-                 critic_minibatches=float(n_mb + n_critic))
+                 critic_minibatches=float(n_mb + n_critic), kl_last=kl_last)
     return stats
 
 
