@@ -8,58 +8,47 @@ the nested layout (``("cameras", "front", "rgb")`` uint8, depth float metres, ``
 """
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, Callable
 
 import gymnasium as gym
 
 
-def _success_reader_cls():
-    import torch
-    from torchrl.data import Categorical, Composite
+def _info_reader(key: str, spec, value: Callable[[dict], Any]):
+    """A TorchRL info reader writing ``value(info)`` under ``key`` (TorchRL imported lazily)."""
+    from torchrl.data import Composite
     from torchrl.envs.gym_like import BaseInfoDictReader
 
-    class _SuccessReader(BaseInfoDictReader):
-        """Copies the s2r info's plain-bool ``success`` into the TensorDict."""
-
+    class _InfoReader(BaseInfoDictReader):
         def __call__(self, info_dict: dict, tensordict):
-            tensordict.set("success", torch.tensor(bool(info_dict.get("success", False))))
+            tensordict.set(key, value(info_dict))
             return tensordict
 
         @property
         def info_spec(self):
-            return Composite(success=Categorical(2, shape=(), dtype=torch.bool))
+            return Composite({key: spec})
 
-    return _SuccessReader
+    return _InfoReader()
 
 
 def SuccessReader():
-    return _success_reader_cls()()
-
-
-def _transfer_reader_cls():
+    """The s2r info's plain-bool ``success``."""
     import torch
-    from torchrl.data import Composite, Unbounded
-    from torchrl.envs.gym_like import BaseInfoDictReader
+    from torchrl.data import Categorical
 
-    from s2r.domain_rand.transfer import TRANSFER_DIM, transfer_vector
-
-    class _TransferDrawReader(BaseInfoDictReader):
-        """The episode's transfer draw (``transfer_vector`` of ``info["rand"]``) under
-        ``transfer_draw``: privileged, for a critic; the actor never reads it."""
-
-        def __call__(self, info_dict: dict, tensordict):
-            tensordict.set("transfer_draw", torch.from_numpy(transfer_vector(info_dict.get("rand", {}))))
-            return tensordict
-
-        @property
-        def info_spec(self):
-            return Composite(transfer_draw=Unbounded(shape=(TRANSFER_DIM,), dtype=torch.float32))
-
-    return _TransferDrawReader
+    return _info_reader("success", Categorical(2, shape=(), dtype=torch.bool),
+                        lambda info: torch.tensor(bool(info.get("success", False))))
 
 
 def TransferDrawReader():
-    return _transfer_reader_cls()()
+    """The episode's transfer draw (``transfer_vector`` of ``info["rand"]``) under
+    ``transfer_draw``: privileged, for a critic; the actor never reads it."""
+    import torch
+    from torchrl.data import Unbounded
+
+    from s2r.domain_rand.transfer import TRANSFER_DIM, transfer_vector
+
+    return _info_reader("transfer_draw", Unbounded(shape=(TRANSFER_DIM,), dtype=torch.float32),
+                        lambda info: torch.from_numpy(transfer_vector(info.get("rand", {}))))
 
 
 class _HideNumEnvs(gym.Wrapper):
