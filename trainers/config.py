@@ -63,9 +63,9 @@ class PPOSection:
     enabled: bool = True
     total_frames: int = 192000           # env steps: 48 batches of 4000 (docs/training.md, "PPO under actuation")
     transfer: str = "actuation"          # transfer randomization while collecting (none, all, or a comma list
-                                         # of physics, actuation, sensor): PPO sees what the demos lack; under
-                                         # actuation (0-2 steps of latency) it raised L2+actuation 78.6 -> 83.6 %
-                                         # from one checkpoint and tied from another (docs/training.md)
+                                         # of physics, actuation, sensor): PPO sees what the demos lack. Under
+                                         # actuation (0-2 steps of latency) one run raised L2+actuation 78.6 ->
+                                         # 83.6 %, its repeat ended at 76.8 %, others tied (docs/training.md)
     critic_transfer: bool = True         # with transfer on, the critic also reads the episode's draw (latency,
                                          # noise, masses): an unobserved 2-step latency halves success, and a
                                          # critic blind to it credits that to the actions
@@ -102,8 +102,8 @@ class PPOSection:
     reward_scale: float = 1.0            # rewards x this for PPO (RewardScaling; 0.01 makes returns O(1))
     critic_full_epochs: bool = False     # True: the critic still fits all epochs after the actor's KL stop.
                                          # The three off: from one checkpoint, on they lowered L2+actuation
-                                         # (82.2 -> 78.8 % at_end), off it tied (81.6 %); off, from another
-                                         # checkpoint, PPO raised it 78.6 -> 83.6 % (docs/training.md)
+                                         # (82.2 -> 78.8 % at_end), off it tied (81.6 %); off, from another,
+                                         # one run raised it and its repeat did not (docs/training.md)
     bc_coef: float = 1.0                 # weight of ||actor - frozen imitation policy||², decays linearly
     bc_decay_frames: int = 48000         # ... to 0 over this many frames (at 12k, PPO once drifted from a
                                          # 95 % imitation policy to 86 % at L2; docs/training.md)
