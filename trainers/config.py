@@ -95,6 +95,7 @@ class PPOSection:
     target_kl: float = 0.05              # stop the actor's epochs of a batch once approx. KL exceeds this
     adaptive_lr: bool = False            # True: after each batch the actor's lr is divided by 1.5 if the batch
                                          # moved KL above 2 x target_kl, multiplied by 1.5 below half of it
+                                         # (off: it tied imitation, runs R1 and R2 in docs/training.md)
     lr_min: float = 1e-7                 # bounds of the adaptive actor lr
     lr_max: float = 3e-4
     critic_time: bool = False            # True: the critic reads the share of the episode left and an episode's
