@@ -367,3 +367,28 @@ def test_adaptive_lr_holds_each_batch_near_the_target_kl():
     assert adapt_lr(3e-5, 0.05, cfg) == pytest.approx(3e-5)
     assert adapt_lr(1.2e-6, 1.0, cfg) == pytest.approx(1e-6)
     assert adapt_lr(9e-5, 0.0, cfg) == pytest.approx(1e-4)
+
+
+def test_ppo_seed_makes_a_rerun_collect_and_update_the_same(tmp_path):
+    """ppo.seed fixes the episodes, the exploration noise and the minibatch order: two runs with one
+    seed log the same losses and end with the same weights; another seed collects other episodes."""
+    from s2r.trainers.ppo import train_ppo
+
+    def run(seed: int, path) -> tuple[list[dict], dict]:
+        torch.manual_seed(0)
+        pol = tiny_policy()
+        cfg = dataclasses.replace(PPOSection(), total_frames=40, frames_per_batch=20, minibatch=10, epochs=1,
+                                  critic_warmup_batches=1, bc_decay_frames=40, threads=1, target_kl=10.0,
+                                  seed=seed)
+        logged: list[dict] = []
+        train_ppo(pol, cfg, dict(ENV, transfer="actuation"), ["PickCube"], "L0", path, privileged_dim=20,
+                  progress=False, log=lambda f, v: logged.append(v), execute=2)
+        return logged, pol.state_dict()
+
+    a, wa = run(3, tmp_path / "a.pt")
+    b, wb = run(3, tmp_path / "b.pt")
+    c, _ = run(4, tmp_path / "c.pt")
+    for key in ("loss_critic", "loss_objective", "kl_approx"):
+        assert a[1][key] == b[1][key]
+    assert all(torch.equal(wa[k], wb[k]) for k in wa)
+    assert a[0]["loss_critic"] != c[0]["loss_critic"]

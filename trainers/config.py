@@ -80,6 +80,9 @@ class PPOSection:
     frames_per_batch: int = 4000         # 40 episodes per update: advantages normalised over 4 episodes made
                                          # PPO a random walk (docs/training.md, "Larger PPO batches")
     workers: int = 2                     # collector worker processes (1 torch thread each)
+    seed: int = 0                        # seeds the collector's episodes, the exploration noise and the
+                                         # minibatch order; repeat a run with another seed to see PPO's spread
+                                         # (two unseeded runs of one setting ended 6.8 points apart)
     epochs: int = 4
     minibatch: int = 1000
     lr: float = 3e-5                     # actor (fine-tuning: small)

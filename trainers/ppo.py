@@ -292,6 +292,10 @@ def train_ppo(policy: nn.Module, cfg, env_cfg: dict[str, Any], tasks: list[str],
                                    total_frames=-(-remaining // k), num_sub_threads=1, num_threads=cfg.threads,
                                    cat_results="stack",
                                    weight_sync_schemes={"policy": SharedMemWeightSyncScheme(atomic=True)})
+    # seeded episodes, exploration noise and minibatch order: a rerun collects what the run did (a
+    # resumed run reseeds with the frames done, so it differs from an uninterrupted one after that)
+    collector.set_seed(cfg.seed + frames)
+    torch.manual_seed(cfg.seed + frames)
     bar = tqdm(total=cfg.total_frames, initial=frames, desc="ppo", unit="frame", disable=not progress,
                dynamic_ncols=True)
     t_collect = time.time()
