@@ -23,6 +23,14 @@ def tiny_policy(proprio_dim: int = 25, privileged_dim: int = 20, **extra):
     return pol.eval()
 
 
+def smoke_ppo(**overrides) -> PPOSection:
+    """A two-batch PPO config (40 env steps in batches of 20, minibatches of 10, one epoch, the first
+    batch critic-only, no KL stop) that the smoke tests vary."""
+    base = dict(total_frames=40, frames_per_batch=20, minibatch=10, epochs=1, critic_warmup_batches=1,
+                bc_decay_frames=40, threads=1, target_kl=10.0)
+    return dataclasses.replace(PPOSection(), **{**base, **overrides})
+
+
 @pytest.fixture(scope="module")
 def env():
     from s2r.envs import make_env
@@ -148,9 +156,7 @@ def test_ppo_smoke_collects_updates_and_checkpoints(tmp_path):
 
     pol = tiny_policy()
     before = {k: v.clone() for k, v in pol.state_dict().items()}
-    cfg = dataclasses.replace(PPOSection(), total_frames=40, frames_per_batch=20, minibatch=10, epochs=1,
-                              critic_warmup_batches=1, bc_decay_frames=40, threads=1, target_kl=10.0,
-                              adaptive_lr=True)
+    cfg = smoke_ppo(adaptive_lr=True)
     logged = []
     ckpt = tmp_path / "ppo_last.pt"
     # collected under actuation randomization (latency + action noise), as ppo.transfer=actuation does
@@ -189,9 +195,7 @@ def test_ppo_critic_keeps_fitting_after_the_actors_kl_stop(tmp_path):
     pol = tiny_policy()
     head = pol.state_dict()["head.out.weight"].clone()
     # 10 decisions of 2 actions per batch, minibatches of 5: 2 per epoch, 3 epochs
-    cfg = dataclasses.replace(PPOSection(), total_frames=40, frames_per_batch=20, minibatch=10, epochs=3,
-                              critic_warmup_batches=1, bc_decay_frames=40, threads=1, target_kl=-1.0,
-                              critic_full_epochs=True, critic_time=True, reward_scale=0.01)
+    cfg = smoke_ppo(epochs=3, target_kl=-1.0, critic_full_epochs=True, critic_time=True, reward_scale=0.01)
     logged = []
     train_ppo(pol, cfg, ENV, ["PickCube"], "L0", tmp_path / "ppo_last.pt", privileged_dim=20,
               progress=False, log=lambda f, v: logged.append(v), execute=2)
@@ -215,9 +219,7 @@ def test_ppo_trains_the_object_points_only_with_points_coef(tmp_path, points_coe
     pol = tiny_policy(object_points=[0], points_width=8)                  # PickCube: cube_pos at 0
     assert pol.n_pts == 1
     before = {k: v.clone() for k, v in pol.state_dict().items() if k.startswith("points.")}
-    cfg = dataclasses.replace(PPOSection(), total_frames=40, frames_per_batch=20, minibatch=10, epochs=1,
-                              critic_warmup_batches=1, bc_decay_frames=40, threads=1, target_kl=10.0,
-                              points_coef=points_coef)
+    cfg = smoke_ppo(points_coef=points_coef)
     logged = []
     train_ppo(pol, cfg, ENV, ["PickCube"], "L0", tmp_path / "ppo_last.pt", privileged_dim=20,
               progress=False, log=lambda f, v: logged.append(v), execute=2)
@@ -240,8 +242,7 @@ def test_ppo_two_tasks_share_one_critic(tmp_path):
     priv = max(dims.values())
     assert PadTo(priv)(torch.ones(3, min(dims.values()))).shape == (3, priv)
     pol = tiny_policy(privileged_dim=0)
-    cfg = dataclasses.replace(PPOSection(), total_frames=40, frames_per_batch=20, minibatch=10, epochs=1,
-                              workers=2, critic_warmup_batches=1, bc_decay_frames=40, threads=1, target_kl=10.0)
+    cfg = smoke_ppo(workers=2)
     logged = []
     # and with seed replay switched on (as ppo.replay_probe does): the workers' resets go through it
     train_ppo(pol, cfg, dict(ENV, seed_pool=[5, 6], replay_prob=0.5), ["PickCube", "PushCube"], "L0",
@@ -377,9 +378,7 @@ def test_ppo_seed_makes_a_rerun_collect_and_update_the_same(tmp_path):
     def run(seed: int, path) -> tuple[list[dict], dict]:
         torch.manual_seed(0)
         pol = tiny_policy()
-        cfg = dataclasses.replace(PPOSection(), total_frames=40, frames_per_batch=20, minibatch=10, epochs=1,
-                                  critic_warmup_batches=1, bc_decay_frames=40, threads=1, target_kl=10.0,
-                                  seed=seed)
+        cfg = smoke_ppo(seed=seed)
         logged: list[dict] = []
         train_ppo(pol, cfg, dict(ENV, transfer="actuation"), ["PickCube"], "L0", path, privileged_dim=20,
                   progress=False, log=lambda f, v: logged.append(v), execute=2)

@@ -268,6 +268,8 @@ def train_ppo(policy: nn.Module, cfg, env_cfg: dict[str, Any], tasks: list[str],
         critic.load_state_dict(ck["critic"])
         opt.load_state_dict(ck["optimizer"])
         frames, batches = int(ck["frames"]), int(ck["batches"])
+    # after the resume: load_state_dict replaces the group dicts (and restores the tuned lr)
+    actor_group = opt.param_groups[0]  # the actor's parameters, whose lr ppo.adaptive_lr tunes
     if frames >= cfg.total_frames:
         return policy
 
@@ -311,8 +313,8 @@ def train_ppo(policy: nn.Module, cfg, env_cfg: dict[str, Any], tasks: list[str],
                             finite_horizon="time_left" in ckeys and cfg.through_success)
             stats["env_steps_per_s"] = n / max(collect_s, 1e-9)
             if cfg.adaptive_lr and not stats["critic_only"]:
-                opt.param_groups[0]["lr"] = adapt_lr(opt.param_groups[0]["lr"], stats["kl_last"], cfg)
-            stats["lr_actor"] = float(opt.param_groups[0]["lr"])
+                actor_group["lr"] = adapt_lr(actor_group["lr"], stats["kl_last"], cfg)
+            stats["lr_actor"] = float(actor_group["lr"])
             collector.update_policy_weights_()
             log(frames, stats)
             bar.update(n)
