@@ -156,13 +156,17 @@ def test_ppo_smoke_collects_updates_and_checkpoints(tmp_path):
 
     pol = tiny_policy()
     before = {k: v.clone() for k, v in pol.state_dict().items()}
-    cfg = smoke_ppo(adaptive_lr=True)
-    logged = []
+    cfg = smoke_ppo(adaptive_lr=True, snapshot_every=1)
+    logged, snaps = [], []
     ckpt = tmp_path / "ppo_last.pt"
     # collected under actuation randomization (latency + action noise), as ppo.transfer=actuation does
     train_ppo(pol, cfg, dict(ENV, transfer="actuation"), ["PickCube"], "L0", ckpt, privileged_dim=20,
-              progress=False, log=lambda f, v: logged.append((f, v)), execute=2)
+              progress=False, log=lambda f, v: logged.append((f, v)), execute=2,
+              snapshot=lambda b, p: snaps.append((b, p.state_dict()["head.out.weight"].clone())))
     assert [f for f, _ in logged] == [20, 40]
+    # a snapshot after each batch, of the policy as it was then: the critic-only batch left the head
+    assert [b for b, _ in snaps] == [1, 2]
+    assert torch.equal(snaps[0][1], before["head.out.weight"]) and not torch.equal(snaps[1][1], snaps[0][1])
     first, second = logged[0][1], logged[1][1]
     assert first["critic_only"] == 1.0 and second["critic_only"] == 0.0
     assert second["env_steps_per_s"] > 0 and np.isfinite(second["loss_objective"])

@@ -53,6 +53,9 @@ def test_bad_overrides_are_user_errors():
     assert make_config("default", ["ppo.reward=sparse"]).ppo.reward == "sparse"
     with pytest.raises(S2RError, match="lr_min <= lr_max"):
         make_config("default", ["ppo.lr_min=1e-3", "ppo.lr_max=1e-4"])
+    with pytest.raises(S2RError, match="ppo.snapshot_every counts PPO batches .* got -1"):
+        make_config("default", ["ppo.snapshot_every=-1"])
+    assert make_config("default", ["ppo.snapshot_every=0"]).ppo.snapshot_every == 0
 
 
 def test_imitation_and_ppo_execute_chunks():

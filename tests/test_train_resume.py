@@ -14,6 +14,7 @@ import time
 from pathlib import Path
 
 import pytest
+import torch
 
 from s2r.io import load_torch
 from test_bc import make_dataset
@@ -117,10 +118,18 @@ def test_kill9_during_ppo_then_resume(tmp_path):
     with open(run_dir / "metrics.csv") as f:
         frames = [int(r["step"]) for r in csv.DictReader(f) if r["stage"] == "ppo" and r["name"] == "reward_mean"]
     assert frames == list(range(20, 201, 20))                   # one row per batch, none lost or doubled
-    # the quick preset's selection ran both policies on 4 validation seeds; "best" loads its choice
+    # PPO kept a snapshot every 8 batches and after its last; the quick preset's selection ran
+    # imitation and each snapshot on 4 validation seeds, made the best snapshot ppo.pt and shipped
+    # the better of the two ("best" loads its choice)
+    snaps = sorted(p.name for p in (run_dir / "checkpoints" / "ppo_snapshots").iterdir())
+    assert snaps == ["b0008.pt", "b0010.pt"]
     sel = json.loads((run_dir / "selection.json").read_text())
-    assert sel["episodes"] == 4 and set(sel["stages"]) == {"bc", "ppo"}
-    assert sel["stages"]["bc"]["episodes"] == 4 and sel["stages"]["ppo"]["episodes"] == 4
+    assert sel["episodes"] == 4 and set(sel["stages"]) == {"bc", "ppo"} and set(sel["snapshots"]) == {"b0008", "b0010"}
+    assert sel["stages"]["bc"]["episodes"] == 4 and sel["stages"]["ppo"] == sel["snapshots"][sel["ppo_snapshot"]]
+    picked = load_torch(run_dir / "checkpoints" / "ppo_snapshots" / f"{sel['ppo_snapshot']}.pt")
+    shipped = load_torch(run_dir / "checkpoints" / "ppo.pt")
+    assert picked["batches"] == shipped["batches"] and torch.equal(picked["policy"]["head.out.weight"],
+                                                                   shipped["policy"]["head.out.weight"])
     from s2r.trainers.run import finished_stage
 
     assert finished_stage(run_dir) == sel["chosen"]

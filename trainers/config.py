@@ -117,6 +117,9 @@ class PPOSection:
     max_grad_norm: float = 0.5
     freeze_encoder: bool = True          # fine-tune fusion + head only (CPU budget)
     ckpt_every: int = 1                  # batches
+    snapshot_every: int = 8              # keep the policy every this many batches (and the last one); the select
+                                         # stage ships the snapshot best on validation seeds as PPO's result
+                                         # (0 = the last batch's policy only)
     threads: int = 1                     # >1 oversubscribes a shared CPU (OpenMP spin-waits)
 
 
@@ -222,6 +225,9 @@ def validate(cfg: TrainConfig) -> None:
     if not 0 < cfg.ppo.lr_min <= cfg.ppo.lr_max:
         raise S2RError(f"ppo.lr_min and ppo.lr_max bound the adaptive actor learning rate and need "
                        f"0 < lr_min <= lr_max, got {cfg.ppo.lr_min} and {cfg.ppo.lr_max}.")
+    if cfg.ppo.snapshot_every < 0:
+        raise S2RError(f"ppo.snapshot_every counts PPO batches between policy snapshots and must be >= 0 "
+                       f"(0 = keep only the last batch's policy), got {cfg.ppo.snapshot_every}.")
     if cfg.ppo.frames_per_batch % cfg.ppo.minibatch:
         raise S2RError("ppo.frames_per_batch must be a multiple of ppo.minibatch.")
     for name in ("execute_steps", "bc_execute_steps"):

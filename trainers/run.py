@@ -4,15 +4,17 @@
         config.yaml            resolved TrainConfig
         progress.json          finished stages (a resumed run skips them)
         demos.json             which demonstration datasets were used
-        checkpoints/           bc_last.pt / ppo_last.pt (training state, atomic), bc.pt / ppo.pt (final)
+        checkpoints/           bc_last.pt / ppo_last.pt (training state, atomic), bc.pt / ppo.pt (final;
+                               ppo.pt: the PPO snapshot best on validation seeds), ppo_snapshots/bNNNN.pt
         metrics.csv, tb/       metrics (long CSV) and TensorBoard events
         eval/                  per (stage, task, level) results, eval.csv / eval.md tables
-        selection.json         imitation and PPO on validation seeds, and which one ships (stage best)
+        selection.json         imitation and each PPO snapshot on validation seeds, PPO's pick, what ships
         videos/                rollout mp4s
         curves.png             training curves + evaluation bars
 
-Stages: demos → bc → eval_bc → ppo → select → eval_ppo → report (select: which of the two
-policies ``stage="best"`` ships, chosen on validation seeds, ``trainers/selection.py``). Every stage either finishes and is
+Stages: demos → bc → eval_bc → ppo → select → eval_ppo → report (select: which PPO snapshot is
+PPO's result and which of imitation and it ``stage="best"`` ships, chosen on validation seeds,
+``trainers/selection.py``). Every stage either finishes and is
 recorded in progress.json, or resumes from its last checkpoint (kill -9 safe: all writes atomic,
 checkpoints loaded with weights_only=True)."""
 from __future__ import annotations
@@ -314,29 +316,47 @@ def training_level_episodes(cfg: TrainConfig, run_dir: Path, policy: torch.nn.Mo
                            progress=progress)
 
 
+def ppo_snapshots(run_dir: Path) -> dict[str, Path]:
+    """PPO's policy snapshots by name (``bNNNN``: after that many batches); a run from before
+    snapshots existed has its final ``ppo.pt`` only."""
+    from s2r.trainers.selection import SNAPSHOT_DIR
+
+    snaps = {p.stem: p for p in sorted((run_dir / "checkpoints" / SNAPSHOT_DIR).glob("b*.pt"))}
+    return snaps or {"ppo": run_dir / "checkpoints" / "ppo.pt"}
+
+
 def stage_select(cfg: TrainConfig, run_dir: Path, progress: bool) -> dict[str, Any]:
-    """Imitation and PPO on ``eval.select_episodes`` validation seeds per task at the training level;
-    ``selection.json`` records both and the chosen stage. Each stage's results are kept under
-    selection/ as soon as they exist, so a killed selection resumes with the other stage."""
+    """Imitation and each PPO snapshot on ``eval.select_episodes`` validation seeds per task in PPO's
+    condition; the best snapshot becomes ``checkpoints/ppo.pt`` (PPO's result), then the better of
+    imitation and it ships (``selection.json``). Each policy's results are kept under selection/ as
+    soon as they exist, so a killed selection resumes with the next one."""
     from s2r.trainers.evaluate import pooled
-    from s2r.trainers.selection import SELECTION_FILE, choose
+    from s2r.trainers.selection import SELECTION_FILE, choose, pick_snapshot
 
     part = run_dir / "selection"
     part.mkdir(exist_ok=True)
+    candidates = {"bc": run_dir / "checkpoints" / "bc.pt", **ppo_snapshots(run_dir)}
     summaries = {}
-    for stage in ("bc", "ppo"):
-        f = part / f"{stage}.json"
+    for cand, path in candidates.items():
+        f = part / f"{cand}.json"
         if not f.is_file():
-            policy, name = load_policy_file(run_dir / "checkpoints" / f"{stage}.pt")
+            stage = "bc" if cand == "bc" else "ppo"
+            policy, name = load_policy_file(path)
             results = training_level_episodes(cfg, run_dir, policy, name, stage, cfg.eval.select_episodes,
-                                              cfg.eval.select_seed_offset, f"select {stage}", progress)
+                                              cfg.eval.select_seed_offset, f"select {cand}", progress)
             write_json_atomic(f, {"results": results})
-        summaries[stage] = pooled(json.loads(f.read_text())["results"])  # all tasks' episodes: one rate per stage
-    sel = {"chosen": choose(summaries), "level": ppo_condition(cfg), "episodes": cfg.eval.select_episodes,
-           "seed_offset": cfg.eval.select_seed_offset, "stages": summaries}
+        summaries[cand] = pooled(json.loads(f.read_text())["results"])  # all tasks' episodes: one rate each
+    snaps = {k: v for k, v in summaries.items() if k != "bc"}
+    pick = pick_snapshot(snaps)
+    if candidates[pick] != run_dir / "checkpoints" / "ppo.pt":
+        save_torch_atomic(load_torch(candidates[pick]), run_dir / "checkpoints" / "ppo.pt")
+    stages = {"bc": summaries["bc"], "ppo": snaps[pick]}
+    sel = {"chosen": choose(stages), "level": ppo_condition(cfg), "episodes": cfg.eval.select_episodes,
+           "seed_offset": cfg.eval.select_seed_offset, "stages": stages, "ppo_snapshot": pick, "snapshots": snaps}
     write_json_atomic(run_dir / SELECTION_FILE, sel)
-    print(f"[s2r train] ships {sel['chosen']}: validation success_at_end imitation "
-          f"{summaries['bc']['success_at_end']:.1%}, PPO {summaries['ppo']['success_at_end']:.1%}", flush=True)
+    print(f"[s2r train] PPO's result: snapshot {pick} of {len(snaps)}; ships {sel['chosen']}: validation "
+          f"success_at_end imitation {stages['bc']['success_at_end']:.1%}, PPO {stages['ppo']['success_at_end']:.1%}",
+          flush=True)
     return sel
 
 
@@ -411,9 +431,17 @@ def stage_ppo(cfg: TrainConfig, run_dir: Path, logger, progress: bool) -> torch.
     env_cfg = dict(env_kwargs(cfg), transfer=cfg.ppo.transfer)
     if cfg.ppo.replay_probe:
         env_cfg.update(seed_pool=replay_pool(cfg, run_dir, policy, name, progress), replay_prob=cfg.ppo.replay_prob)
+    from s2r.trainers.selection import SNAPSHOT_DIR
+
+    snap_dir = run_dir / "checkpoints" / SNAPSHOT_DIR
+    snap_dir.mkdir(exist_ok=True)
+
+    def snapshot(batches: int, pol: torch.nn.Module) -> None:
+        save_policy(snap_dir / f"b{batches:04d}.pt", pol, name, "ppo", {"batches": batches})
+
     policy = train_ppo(policy, cfg.ppo, env_cfg, tasks, cfg.env.rand, ckpt, privileged_dim=priv,
                        log=lambda s, v: logger.log("ppo", s, v), progress=progress,
-                       execute=cfg.eval.execute_for("ppo"))
+                       execute=cfg.eval.execute_for("ppo"), snapshot=snapshot)
     save_policy(run_dir / "checkpoints" / "ppo.pt", policy.eval(), name, "ppo")
     return policy
 
