@@ -135,7 +135,8 @@ class EvalSection:
     bc_execute_steps: int = 4            # imitation policy: commit to this many actions of each chunk
     # (as ACT executes chunks: re-planning every step, the first action at the cube stays "open"
     # and the arm stalls; 20 L2 seeds: 0 % success at 1, 55 % at 4, 40 % at 8, 45 % at 16)
-    select_episodes: int = 200           # validation seeds per task choosing the shipped policy (0 = PPO if it ran)
+    select_episodes: int = 300           # validation seeds per task choosing PPO's snapshot and the shipped
+                                         # policy (0 = no selection: PPO's last batch, shipped if it ran)
     select_seed_offset: int = 3_000_000  # validation seeds: offset + i (disjoint from demo, eval, probe seeds)
     videos: int = 3                      # rollout mp4s per evaluated stage (at the training level)
     stages: list[str] = field(default_factory=lambda: ["bc", "ppo"])
