@@ -86,7 +86,7 @@ def test_kill9_during_ppo_then_resume(tmp_path):
     sets = [s for s in SMALL if not s.startswith("ppo.")] + [
         f"demos.dir={ds.root}", "demos.episodes=3", "bc.steps=20", "bc.ckpt_every=10", "ppo.enabled=true",
         "ppo.total_frames=200", "ppo.frames_per_batch=20", "ppo.minibatch=10", "ppo.epochs=1",
-        "ppo.workers=1", "ppo.critic_warmup_batches=1", "ppo.bc_decay_frames=100"]
+        "ppo.workers=1", "ppo.critic_warmup_batches=1", "ppo.bc_decay_frames=100", "ppo.snapshot_every=8"]
     env = dict(os.environ, PYTHONUNBUFFERED="1")
     proc = subprocess.Popen([sys.executable, "-m", "s2r.cli", "train", "--no-progress", "--env", "PickCube",
                              "--preset", "quick", "--out", str(tmp_path / "runs")]

@@ -117,9 +117,10 @@ class PPOSection:
     max_grad_norm: float = 0.5
     freeze_encoder: bool = True          # fine-tune fusion + head only (CPU budget)
     ckpt_every: int = 1                  # batches
-    snapshot_every: int = 8              # keep the policy every this many batches (and the last one); the select
-                                         # stage ships the snapshot best on validation seeds as PPO's result
-                                         # (0 = the last batch's policy only)
+    snapshot_every: int = 0              # > 0: keep the policy every this many batches (and the last one), and the
+                                         # select stage makes the one best on validation seeds PPO's result.
+                                         # 0 = the last batch's policy: at 8, the pick tied imitation on held-out
+                                         # seeds in two runs and cost 1500 validation episodes (docs/training.md)
     threads: int = 1                     # >1 oversubscribes a shared CPU (OpenMP spin-waits)
 
 
@@ -135,8 +136,8 @@ class EvalSection:
     bc_execute_steps: int = 4            # imitation policy: commit to this many actions of each chunk
     # (as ACT executes chunks: re-planning every step, the first action at the cube stays "open"
     # and the arm stalls; 20 L2 seeds: 0 % success at 1, 55 % at 4, 40 % at 8, 45 % at 16)
-    select_episodes: int = 300           # validation seeds per task choosing PPO's snapshot and the shipped
-                                         # policy (0 = no selection: PPO's last batch, shipped if it ran)
+    select_episodes: int = 200           # validation seeds per task choosing the shipped policy (and PPO's
+                                         # snapshot, ppo.snapshot_every); 0 = no selection: PPO if it ran
     select_seed_offset: int = 3_000_000  # validation seeds: offset + i (disjoint from demo, eval, probe seeds)
     videos: int = 3                      # rollout mp4s per evaluated stage (at the training level)
     stages: list[str] = field(default_factory=lambda: ["bc", "ppo"])
