@@ -120,7 +120,7 @@ class PPOSection:
     snapshot_every: int = 0              # > 0: keep the policy every this many batches (and the last one), and the
                                          # select stage makes the one best on validation seeds PPO's result.
                                          # 0 = the last batch's policy: at 8, the pick tied imitation on held-out
-                                         # seeds in two runs and cost 1500 validation episodes (docs/training.md)
+                                         # seeds in two runs, at 2100 validation episodes, not 400 (docs/training.md)
     threads: int = 1                     # >1 oversubscribes a shared CPU (OpenMP spin-waits)
 
 
