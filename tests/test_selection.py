@@ -66,3 +66,44 @@ def test_validation_seeds_must_not_overlap_held_out_or_probe_seeds():
         make_config("default", ["ppo.replay_probe=400", "eval.select_seed_offset=2000399"])
     assert make_config("default", ["eval.select_seed_offset=1000100"]).eval.select_seed_offset == 1000100
     assert make_config("default", ["eval.select_episodes=0", "eval.select_seed_offset=1000000"])
+
+
+@pytest.mark.parametrize("snapshots", [False, True])
+def test_select_stage_picks_a_snapshot_as_ppos_result(tmp_path, monkeypatch, snapshots):
+    """The select stage without a simulator (its episodes stubbed by policy): with snapshots the
+    best one on validation becomes ppo.pt; without, ppo.pt (PPO's last batch) is PPO's result."""
+    import torch
+
+    import s2r.trainers.run as run
+    from s2r.config import save
+    from s2r.io import load_torch
+    from test_ppo_env import tiny_policy
+
+    cfg = make_config("default", ["eval.select_episodes=10"])
+    save(cfg, tmp_path / "config.yaml")
+    ck = tmp_path / "checkpoints"
+    (ck / "ppo_snapshots").mkdir(parents=True)
+    rates = {"bc": 7, "ppo": 6}            # successes of 10 per policy, told apart by a bias value
+    pol = tiny_policy()
+    for i, name in enumerate(["bc", "ppo"] + (["b0008", "b0016", "b0024"] if snapshots else [])):
+        with torch.no_grad():
+            pol.head.out.bias.fill_(float(i))
+        path = ck / f"{name}.pt" if name in ("bc", "ppo") else ck / "ppo_snapshots" / f"{name}.pt"
+        run.save_policy(path, pol, "chunk_vla", "ppo", {"batches": i})
+    rates.update({"b0008": 6, "b0016": 8, "b0024": 8})   # b0024 ties b0016: the later one wins
+    by_bias = {float(i): n for i, n in enumerate(["bc", "ppo", "b0008", "b0016", "b0024"])}
+
+    def episodes(cfg, run_dir, policy, name, stage, n, offset, tag, progress):
+        k = rates[by_bias[float(policy.head.out.bias[0])]]
+        return _eps([True] * k + [False] * (n - k))
+
+    monkeypatch.setattr(run, "training_level_episodes", episodes)
+    sel = run.stage_select(cfg, tmp_path, progress=False)
+    shipped = load_torch(ck / "ppo.pt")
+    if snapshots:
+        assert sel["ppo_snapshot"] == "b0024" and set(sel["snapshots"]) == {"b0008", "b0016", "b0024"}
+        assert sel["chosen"] == "ppo" and shipped["batches"] == 4   # the pick was copied to ppo.pt
+    else:
+        assert "ppo_snapshot" not in sel and sel["chosen"] == "bc" and shipped["batches"] == 1
+    assert sel["stages"]["bc"]["success_at_end"] == pytest.approx(0.7)
+    assert json.loads((tmp_path / "selection.json").read_text())["chosen"] == sel["chosen"]

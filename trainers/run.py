@@ -5,16 +5,17 @@
         progress.json          finished stages (a resumed run skips them)
         demos.json             which demonstration datasets were used
         checkpoints/           bc_last.pt / ppo_last.pt (training state, atomic), bc.pt / ppo.pt (final;
-                               ppo.pt: the PPO snapshot best on validation seeds), ppo_snapshots/bNNNN.pt
+                               with ppo.snapshot_every, ppo.pt is the snapshot in ppo_snapshots/ best
+                               on validation seeds)
         metrics.csv, tb/       metrics (long CSV) and TensorBoard events
         eval/                  per (stage, task, level) results, eval.csv / eval.md tables
-        selection.json         imitation and each PPO snapshot on validation seeds, PPO's pick, what ships
+        selection.json         imitation and PPO (each snapshot) on validation seeds, and what ships
         videos/                rollout mp4s
         curves.png             training curves + evaluation bars
 
-Stages: demos → bc → eval_bc → ppo → select → eval_ppo → report (select: which PPO snapshot is
-PPO's result and which of imitation and it ``stage="best"`` ships, chosen on validation seeds,
-``trainers/selection.py``). Every stage either finishes and is
+Stages: demos → bc → eval_bc → ppo → select → eval_ppo → report (select: which of imitation and
+PPO ``stage="best"`` ships, and with snapshots which one is PPO's result, chosen on validation
+seeds, ``trainers/selection.py``). Every stage either finishes and is
 recorded in progress.json, or resumes from its last checkpoint (kill -9 safe: all writes atomic,
 checkpoints loaded with weights_only=True)."""
 from __future__ import annotations
@@ -352,11 +353,13 @@ def stage_select(cfg: TrainConfig, run_dir: Path, progress: bool) -> dict[str, A
         save_torch_atomic(load_torch(candidates[pick]), run_dir / "checkpoints" / "ppo.pt")
     stages = {"bc": summaries["bc"], "ppo": snaps[pick]}
     sel = {"chosen": choose(stages), "level": ppo_condition(cfg), "episodes": cfg.eval.select_episodes,
-           "seed_offset": cfg.eval.select_seed_offset, "stages": stages, "ppo_snapshot": pick, "snapshots": snaps}
+           "seed_offset": cfg.eval.select_seed_offset, "stages": stages}
+    if pick != "ppo":  # snapshots were kept (ppo.snapshot_every)
+        sel.update(ppo_snapshot=pick, snapshots=snaps)
     write_json_atomic(run_dir / SELECTION_FILE, sel)
-    print(f"[s2r train] PPO's result: snapshot {pick} of {len(snaps)}; ships {sel['chosen']}: validation "
-          f"success_at_end imitation {stages['bc']['success_at_end']:.1%}, PPO {stages['ppo']['success_at_end']:.1%}",
-          flush=True)
+    which = f"PPO's result: snapshot {pick} of {len(snaps)}; " if pick != "ppo" else ""
+    print(f"[s2r train] {which}ships {sel['chosen']}: validation success_at_end imitation "
+          f"{stages['bc']['success_at_end']:.1%}, PPO {stages['ppo']['success_at_end']:.1%}", flush=True)
     return sel
 
 
@@ -434,14 +437,14 @@ def stage_ppo(cfg: TrainConfig, run_dir: Path, logger, progress: bool) -> torch.
     from s2r.trainers.selection import SNAPSHOT_DIR
 
     snap_dir = run_dir / "checkpoints" / SNAPSHOT_DIR
-    snap_dir.mkdir(exist_ok=True)
 
     def snapshot(batches: int, pol: torch.nn.Module) -> None:
+        snap_dir.mkdir(exist_ok=True)
         save_policy(snap_dir / f"b{batches:04d}.pt", pol, name, "ppo", {"batches": batches})
 
     policy = train_ppo(policy, cfg.ppo, env_cfg, tasks, cfg.env.rand, ckpt, privileged_dim=priv,
                        log=lambda s, v: logger.log("ppo", s, v), progress=progress,
-                       execute=cfg.eval.execute_for("ppo"), snapshot=snapshot)
+                       execute=cfg.eval.execute_for("ppo"), snapshot=snapshot if cfg.ppo.snapshot_every else None)
     save_policy(run_dir / "checkpoints" / "ppo.pt", policy.eval(), name, "ppo")
     return policy
 

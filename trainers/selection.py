@@ -1,7 +1,8 @@
 """Which finished policy a run ships: imitation or PPO, chosen on validation seeds.
 
-PPO keeps a snapshot of the policy every ``ppo.snapshot_every`` batches and after its last one
-(``checkpoints/ppo_snapshots/bNNNN.pt``). After PPO, imitation and every snapshot run on
+With ``ppo.snapshot_every`` > 0 PPO keeps a snapshot of the policy every that many batches and
+after its last one (``checkpoints/ppo_snapshots/bNNNN.pt``; otherwise its last batch's ``ppo.pt`` is
+the only one). After PPO, imitation and every snapshot run on
 ``eval.select_episodes`` validation seeds per task in PPO's condition (from
 ``eval.select_seed_offset``, disjoint from the demo, held-out evaluation and replay-probe seeds).
 The best snapshot becomes PPO's result (``checkpoints/ppo.pt``: what ``stage="ppo"`` and the
@@ -10,7 +11,8 @@ result and both choices; ``stage="best"`` (``s2r export``, ``s2r eval``) loads t
 Why: PPO fine-tuning of a 97 % imitation policy has moved held-out success by -5 to +2 points and
 two runs of one setting ended 6.8 points apart (docs/training.md), so the last batch's policy is
 one draw, "PPO if it ran" could ship the worse policy, and choosing on the held-out seeds would
-leak them into the reported figures."""
+leak them into the reported figures. (Picking among six snapshots on 300 seeds tied imitation on
+held-out seeds in two runs, so snapshots are off by default.)"""
 from __future__ import annotations
 
 import json
