@@ -23,10 +23,8 @@ def main(argv: list[str] | None = None) -> int:
     from scipy.stats import spearmanr
 
     from s2r.errors import S2RError
-    from s2r.io import write_json_atomic
     from s2r.trainers.evaluate import paired_rows, pooled
-    from s2r.trainers.run import load_policy_file, load_run_config, ppo_condition, ppo_snapshots, \
-        training_level_episodes
+    from s2r.trainers.run import cached_episodes, load_run_config, ppo_condition, ppo_snapshots
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("run", type=Path, help="a run directory whose select stage finished")
@@ -46,15 +44,9 @@ def main(argv: list[str] | None = None) -> int:
     cands = {"bc": a.run / "checkpoints" / "bc.pt", **ppo_snapshots(a.run)}
     out_dir = a.run / "bench_snapshots"
     out_dir.mkdir(exist_ok=True)
-    held: dict[str, list[dict]] = {}
-    for cand, path in cands.items():
-        f = out_dir / f"{cand}-{a.episodes}.json"
-        if not f.is_file():
-            policy, name = load_policy_file(path)
-            res = training_level_episodes(cfg, a.run, policy, name, "bc" if cand == "bc" else "ppo", a.episodes,
-                                          cfg.eval.seed_offset, f"held-out {cand}", not a.no_progress)
-            write_json_atomic(f, {"results": res})
-        held[cand] = json.loads(f.read_text())["results"]
+    held = {cand: cached_episodes(cfg, a.run, cand, path, out_dir / f"{cand}-{a.episodes}.json", a.episodes,
+                                  cfg.eval.seed_offset, f"held-out {cand}", not a.no_progress)
+            for cand, path in cands.items()}
     val = {c: pooled(json.loads((a.run / "selection" / f"{c}.json").read_text())["results"])
            for c in cands if (a.run / "selection" / f"{c}.json").is_file()}
     print(f"{a.run.name}: {ppo_condition(cfg)}, validation {sel['episodes']} seeds ({sel['seed_offset']}+), "

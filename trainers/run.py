@@ -317,6 +317,19 @@ def training_level_episodes(cfg: TrainConfig, run_dir: Path, policy: torch.nn.Mo
                            progress=progress)
 
 
+def cached_episodes(cfg: TrainConfig, run_dir: Path, cand: str, path: Path, cache: Path, episodes: int,
+                    seed_offset: int, tag: str, progress: bool) -> list[dict]:
+    """The episodes of checkpoint ``path`` (``cand``: "bc" or a PPO snapshot's name) in PPO's
+    condition (``training_level_episodes``), kept in ``cache`` once run: a killed selection or bench
+    resumes with the next policy."""
+    if not cache.is_file():
+        policy, name = load_policy_file(path)
+        results = training_level_episodes(cfg, run_dir, policy, name, "bc" if cand == "bc" else "ppo", episodes,
+                                          seed_offset, tag, progress)
+        write_json_atomic(cache, {"results": results})
+    return json.loads(cache.read_text())["results"]
+
+
 def ppo_snapshots(run_dir: Path) -> dict[str, Path]:
     """PPO's policy snapshots by name (``bNNNN``: after that many batches); a run from before
     snapshots existed has its final ``ppo.pt`` only."""
@@ -339,14 +352,9 @@ def stage_select(cfg: TrainConfig, run_dir: Path, progress: bool) -> dict[str, A
     candidates = {"bc": run_dir / "checkpoints" / "bc.pt", **ppo_snapshots(run_dir)}
     summaries = {}
     for cand, path in candidates.items():
-        f = part / f"{cand}.json"
-        if not f.is_file():
-            stage = "bc" if cand == "bc" else "ppo"
-            policy, name = load_policy_file(path)
-            results = training_level_episodes(cfg, run_dir, policy, name, stage, cfg.eval.select_episodes,
-                                              cfg.eval.select_seed_offset, f"select {cand}", progress)
-            write_json_atomic(f, {"results": results})
-        summaries[cand] = pooled(json.loads(f.read_text())["results"])  # all tasks' episodes: one rate each
+        results = cached_episodes(cfg, run_dir, cand, path, part / f"{cand}.json", cfg.eval.select_episodes,
+                                  cfg.eval.select_seed_offset, f"select {cand}", progress)
+        summaries[cand] = pooled(results)  # all tasks' episodes: one rate each
     snaps = {k: v for k, v in summaries.items() if k != "bc"}
     pick = pick_snapshot(snaps)
     if candidates[pick] != run_dir / "checkpoints" / "ppo.pt":
