@@ -78,7 +78,8 @@ class PPOSection:
                                          # for speed with it, 97.6 -> 95.2 % at L2; docs/training.md)
     through_success: bool = True         # episodes run to the time limit: holding success is rewarded
     frames_per_batch: int = 4000         # 40 episodes per update: advantages normalised over 4 episodes made
-                                         # PPO a random walk (docs/training.md, "Larger PPO batches")
+                                         # PPO a random walk (docs/training.md, "Larger PPO batches"); 12000
+                                         # (480k frames) tied imitation too, at +28 min wall and +2.1 GiB RSS
     workers: int = 2                     # collector worker processes (1 torch thread each)
     seed: int = 0                        # seeds the collector's episodes, the exploration noise and the
                                          # minibatch order; repeat a run with another seed to see PPO's spread
