@@ -231,8 +231,8 @@ def train_ppo(policy: nn.Module, cfg, env_cfg: dict[str, Any], tasks: list[str],
               snapshot: Callable[[int, nn.Module], None] | None = None) -> nn.Module:
     """Fine-tune ``policy`` (in place) with PPO; resumes from ``ckpt_path``. Returns the policy.
     ``execute``: chunk actions per decision (the evaluation's ``execute_steps`` for PPO).
-    ``snapshot(batches, policy)`` is called every ``cfg.snapshot_every`` batches and after the last
-    one, before that batch's checkpoint, so a resumed run never misses a snapshot."""
+    ``snapshot(batches, policy)`` is called every ``cfg.snapshot_every`` batches (never at 0) and after
+    the last one, before that batch's checkpoint, so a resumed run never misses a snapshot."""
     from torchrl.collectors import MultiSyncCollector
     from torchrl.objectives import ClipPPOLoss
     from torchrl.objectives.value import GAE
@@ -324,7 +324,7 @@ def train_ppo(policy: nn.Module, cfg, env_cfg: dict[str, Any], tasks: list[str],
             bar.set_postfix(reward=f"{stats['reward_mean']:.3f}", success=f"{stats['success_rate']:.2f}",
                             fps=f"{stats['env_steps_per_s']:.1f}")
             last = frames >= cfg.total_frames
-            if snapshot is not None and (last or cfg.snapshot_every and batches % cfg.snapshot_every == 0):
+            if snapshot is not None and cfg.snapshot_every and (last or batches % cfg.snapshot_every == 0):
                 snapshot(batches, policy)
             if batches % cfg.ckpt_every == 0 or last:
                 save_torch_atomic({"stage": "ppo", "frames": frames, "batches": batches,

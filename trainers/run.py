@@ -452,7 +452,7 @@ def stage_ppo(cfg: TrainConfig, run_dir: Path, logger, progress: bool) -> torch.
 
     policy = train_ppo(policy, cfg.ppo, env_cfg, tasks, cfg.env.rand, ckpt, privileged_dim=priv,
                        log=lambda s, v: logger.log("ppo", s, v), progress=progress,
-                       execute=cfg.eval.execute_for("ppo"), snapshot=snapshot if cfg.ppo.snapshot_every else None)
+                       execute=cfg.eval.execute_for("ppo"), snapshot=snapshot)
     save_policy(run_dir / "checkpoints" / "ppo.pt", policy.eval(), name, "ppo")
     return policy
 
