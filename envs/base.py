@@ -417,8 +417,15 @@ class S2RTabletopEnv(BaseEnv):
         goal_base = torch.from_numpy((base_pose.inv() * sapien.Pose(goal)).p)[None].float()
         return torch.cat([p, goal_base], dim=1)
 
+    def action_latency(self) -> torch.Tensor:
+        """[1, 1] control steps between an action and its execution in this episode (the
+        actuation group's ``transfer.action_latency``; 0 without it). Told, like the goal: on a
+        real arm it is measured once on the bench and given to the policy (``s2r export --latency``)."""
+        return torch.tensor([[float(self._transfer.values.get("transfer.action_latency", 0))]])
+
     def _common_obs(self, info: dict) -> dict:
         return dict(proprio=self.proprio(), privileged=self.privileged(info).float(),
+                    action_latency=self.action_latency(),
                     instruction_id=torch.tensor([self.instruction_index], dtype=torch.int64))
 
     def _get_obs_state_dict(self, info: dict):

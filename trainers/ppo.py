@@ -120,13 +120,20 @@ def make_ppo_env(task: str, env_kwargs: dict[str, Any], rand: str, lang_table: T
     return env
 
 
-def obs_keys(cameras: list[str], depth: bool) -> list:
+def obs_keys(cameras: list[str], depth: bool, latency: bool = False) -> list:
+    """The actor's inputs in order: each camera's tensors, proprio, the instruction embedding and,
+    for a policy told the latency (``latency_levels`` > 1), the episode's ``action_latency``."""
     keys = []
     for c in cameras:
         keys += [("cameras", c, "rgb"), ("cameras", c, "intrinsic"), ("cameras", c, "extrinsic")]
         if depth:
             keys.append(("cameras", c, "depth"))
-    return keys + ["proprio", "lang"]
+    return keys + ["proprio", "lang"] + (["action_latency"] if latency else [])
+
+
+def policy_obs_keys(policy: nn.Module) -> list:
+    cfg = policy.config
+    return obs_keys(cfg.cameras, cfg.use_depth, int(getattr(cfg, "latency_levels", 0)) > 1)
 
 
 class ChunkActorMean(nn.Module):
@@ -140,23 +147,29 @@ class ChunkActorMean(nn.Module):
         self.cameras, self.depth = list(cfg.cameras), bool(cfg.use_depth)
         self.log_std = nn.Parameter(torch.full((cfg.action_dim,), float(init_log_std)))
 
+    def _proprio_index(self) -> int:
+        return (4 if self.depth else 3) * len(self.cameras)
+
     def batch_from(self, tensors: tuple[Tensor, ...]) -> tuple[dict[str, Tensor], bool]:
-        per_cam = 4 if self.depth else 3
-        unbatched = tensors[-2].dim() == 1
+        """``tensors`` in ``obs_keys`` order → the policy's batch dict (leading dims flattened)."""
+        per_cam, ip = 4 if self.depth else 3, self._proprio_index()
+        unbatched = tensors[ip].dim() == 1
         t = [x.unsqueeze(0) for x in tensors] if unbatched else list(tensors)
-        lead = t[-2].shape[:-1]
+        lead = t[ip].shape[:-1]
         t = [x.reshape(-1, *x.shape[len(lead):]) for x in t]
         b: dict[str, Tensor] = {}
         names = ["rgb", "intrinsic", "extrinsic"] + (["depth"] if self.depth else [])
         for j, name in enumerate(names):
             b[name] = torch.stack([t[i * per_cam + j] for i in range(len(self.cameras))], dim=1)
-        b["proprio"], b["lang"] = t[-2].float(), t[-1].float()
+        b["proprio"], b["lang"] = t[ip].float(), t[ip + 1].float()
+        if len(t) > ip + 2:
+            b["action_latency"] = t[ip + 2].float().reshape(-1, 1)
         b["intrinsic"], b["extrinsic"] = b["intrinsic"].float(), b["extrinsic"].float()
         return b, unbatched
 
     def forward(self, *tensors: Tensor) -> tuple[Tensor, Tensor, Tensor]:
         b, unbatched = self.batch_from(tensors)
-        lead = tensors[-2].shape[:-1]
+        lead = tensors[self._proprio_index()].shape[:-1]
         chunk = self.policy.predict_chunk(b)[:, :self.execute]           # [B, k, A] normalised
         loc_norm = chunk.flatten(1)
         loc = self.policy.unnormalize_action(chunk).flatten(1)
@@ -172,7 +185,7 @@ def make_actor(policy: nn.Module, init_log_std: float, execute: int = 1):
     from torchrl.modules import IndependentNormal, ProbabilisticActor
 
     cfg = policy.config
-    module = TensorDictModule(ChunkActorMean(policy, init_log_std, execute), in_keys=obs_keys(cfg.cameras, cfg.use_depth),
+    module = TensorDictModule(ChunkActorMean(policy, init_log_std, execute), in_keys=policy_obs_keys(policy),
                               out_keys=["loc_norm", "loc", "scale"])
     actor = ProbabilisticActor(module, in_keys=["loc", "scale"], distribution_class=IndependentNormal,
                                return_log_prob=True)
@@ -260,8 +273,12 @@ def train_ppo(policy: nn.Module, cfg, env_cfg: dict[str, Any], tasks: list[str],
     # per-decision discounting of a k-step decision keeps the horizon in env steps
     gae = GAE(gamma=cfg.gamma ** k, lmbda=cfg.lmbda ** k, value_network=critic, average_gae=False)
     point_params = _point_params(policy) if cfg.points_coef > 0 else set()
-    actor_params = [p for p in actor.parameters() if p.requires_grad and p not in point_params]
+    latency_params = set(policy.latency_emb.parameters()) if hasattr(policy, "latency_emb") else set()
+    actor_params = [p for p in actor.parameters()
+                    if p.requires_grad and p not in point_params and p not in latency_params]
     groups = [{"params": actor_params, "lr": cfg.lr}, {"params": list(critic.parameters()), "lr": cfg.critic_lr}]
+    if latency_params:
+        groups.append({"params": list(latency_params), "lr": cfg.latency_lr})
     if point_params:
         groups.append({"params": [p for p in policy.parameters() if p in point_params], "lr": cfg.points_lr})
     opt = torch.optim.AdamW(groups, weight_decay=0.0)
@@ -375,7 +392,7 @@ def _update(data: TensorDict, actor_mean, critic, reference, loss_mod, gae, opt,
     with torch.no_grad():
         gae(data)
         flat = data.reshape(-1)
-        keys = obs_keys(reference.config.cameras, reference.config.use_depth)
+        keys = policy_obs_keys(reference)
         ref_mod = ChunkActorMean(reference, 0.0, execute)
         ref = [ref_mod(*[flat.get(k)[i:i + 100] for k in keys])[0] for i in range(0, flat.numel(), 100)]
         flat.set("ref_loc_norm", torch.cat(ref))

@@ -40,6 +40,13 @@ class ChunkVLAConfig:
     image_tokens: bool = False       # the pooled image-token grid in the context (ablation switch; off:
                                      # the head learnt spurious image cues and ignored the object points)
 
+    # The episode's action latency in control steps (``obs["action_latency"]``, told: measured on
+    # the bench for a real arm) as a learned offset of the proprio token, one row per value
+    # 1..latency_levels-1 (larger values clamp). Row 0 is fixed at zero and the demos have no
+    # latency, so imitation leaves the input unused and PPO under actuation randomization learns
+    # what to do with it. 0: no input.
+    latency_levels: int = 3
+
     # Fusion + head.
     d_model: int = 128
     n_heads: int = 4

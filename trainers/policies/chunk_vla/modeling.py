@@ -147,6 +147,13 @@ class PrivilegedAux(nn.Module):
 AUX: dict[str, Callable[[ChunkVLAConfig], nn.Module]] = {"privileged": PrivilegedAux}
 
 
+def _zero_latency_if_missing(module: nn.Module, state_dict, prefix, *args) -> None:
+    """Checkpoints from before the latency input load with it at zero (the same function)."""
+    key = prefix + "latency_emb.weight"
+    if key not in state_dict:
+        state_dict[key] = torch.zeros_like(module.latency_emb.weight)
+
+
 class ChunkVLA(nn.Module):
     """See the module docstring. Batch: a flat dict of tensors (docs/architecture.md)."""
 
@@ -182,6 +189,12 @@ class ChunkVLA(nn.Module):
         self.lang_proj = nn.Sequential(nn.Linear(cfg.lang_dim, d), nn.GELU(), nn.Linear(d, d))
         self.proprio_proj = nn.Sequential(nn.Linear(cfg.proprio_dim, d), nn.GELU(), nn.Linear(d, d))
         self.type_emb = nn.Parameter(torch.randn(6, d) * 0.02)  # image, camera, proprio, lang, keypoint, point
+        # latency 0 (row 0, the padding row) adds exactly nothing and never trains: the imitation
+        # policy is the same function at every latency until PPO trains rows 1..
+        self.latency_levels = max(int(cfg.latency_levels), 1)
+        self.latency_emb = nn.Embedding(self.latency_levels, d, padding_idx=0)
+        nn.init.zeros_(self.latency_emb.weight)
+        self._register_load_state_dict_pre_hook(_zero_latency_if_missing, with_module=True)
         self.n_kp = int(cfg.keypoints)
         self.kp_mlp = nn.Sequential(nn.Linear(2 * n_cam, d), nn.GELU(), nn.Linear(d, d))
         self.kp_emb = nn.Parameter(torch.randn(max(self.n_kp, 1), d) * 0.02)
@@ -292,6 +305,9 @@ class ChunkVLA(nn.Module):
                                          (rgb.shape[2], rgb.shape[3])))      # [B, N, d]
         cam = cam + self.cam_id.unsqueeze(0)
         tok = tok + self.pos[None, None] + cam.unsqueeze(2) + self.type_emb[0]
+        if "action_latency" in batch:
+            steps = batch["action_latency"].reshape(b, -1)[:, 0].round().long().clamp(0, self.latency_levels - 1)
+            prop = prop + self.latency_emb(steps)
         ctx = [cam + self.type_emb[1], (prop + self.type_emb[2]).unsqueeze(1),
                (lang + self.type_emb[3]).unsqueeze(1)]
         if self.image_tokens:
