@@ -24,27 +24,31 @@ from torch import Tensor
 class PolicyCoreDepth(nn.Module):
     """As :class:`PolicyCore`, with a depth input (metres) for policies trained with depth."""
 
-    def __init__(self, policy: nn.Module) -> None:
+    def __init__(self, policy: nn.Module, latency: float = 0.0) -> None:
         super().__init__()
         self.policy = policy
+        self.latency = float(latency)
 
     def forward(self, rgb: Tensor, proprio: Tensor, lang: Tensor, intrinsic: Tensor, extrinsic: Tensor,
                 depth: Tensor) -> Tensor:
         batch = {"rgb": rgb, "proprio": proprio, "lang": lang, "intrinsic": intrinsic, "extrinsic": extrinsic,
-                 "depth": depth}
+                 "depth": depth, "action_latency": proprio.new_full((proprio.shape[0], 1), self.latency)}
         return self.policy.predict_chunk(batch)
 
 
 class PolicyCore(nn.Module):
     """Positional-argument adapter around ``predict_chunk`` so the policy can be scripted or
-    traced (both need tensors in, tensors out)."""
+    traced (both need tensors in, tensors out). ``latency``: the arm's action latency in control
+    steps (``DeploySpec.action_latency``), baked in as the policy's ``action_latency`` input."""
 
-    def __init__(self, policy: nn.Module) -> None:
+    def __init__(self, policy: nn.Module, latency: float = 0.0) -> None:
         super().__init__()
         self.policy = policy
+        self.latency = float(latency)
 
     def forward(self, rgb: Tensor, proprio: Tensor, lang: Tensor, intrinsic: Tensor, extrinsic: Tensor) -> Tensor:
-        batch = {"rgb": rgb, "proprio": proprio, "lang": lang, "intrinsic": intrinsic, "extrinsic": extrinsic}
+        batch = {"rgb": rgb, "proprio": proprio, "lang": lang, "intrinsic": intrinsic, "extrinsic": extrinsic,
+                 "action_latency": proprio.new_full((proprio.shape[0], 1), self.latency)}
         return self.policy.predict_chunk(batch)
 
 
@@ -65,6 +69,8 @@ class DeploySpec:
     control_mode: str = "pd_ee_delta_pos"
     action_units: list[str] = field(default_factory=list)
     use_depth: bool = False              # adds a depth input [B,N,H,W,1] float32 metres
+    action_latency: int = 0              # control steps from a command to its execution on the arm
+                                         # (measured on the bench), baked in: the policy is told it
     extra: dict[str, Any] = field(default_factory=dict)
 
 
@@ -164,8 +170,8 @@ def build_deploy(policy: nn.Module, spec: DeploySpec, lang_table: Tensor) -> Dep
     if lang_table.shape[0] != len(spec.instructions):
         raise ValueError("lang_table rows must match spec.instructions")
     if spec.use_depth:
-        return DeployPolicyDepth(PolicyCoreDepth(policy), spec, lang_table, mean, std).eval()
-    return DeployPolicy(PolicyCore(policy), spec, lang_table, mean, std).eval()
+        return DeployPolicyDepth(PolicyCoreDepth(policy, spec.action_latency), spec, lang_table, mean, std).eval()
+    return DeployPolicy(PolicyCore(policy, spec.action_latency), spec, lang_table, mean, std).eval()
 
 
 def example_inputs(spec: DeploySpec, batch: int = 1, seed: int = 0) -> tuple[Tensor, ...]:

@@ -12,10 +12,24 @@ from s2r.errors import S2RError
 from s2r.export.deploy import DeploySpec
 
 
-def spec_from_interface(iface: dict[str, Any], policy_cfg: dict[str, Any], n_execute: int) -> DeploySpec:
+def check_latency(policy_cfg: dict[str, Any], action_latency: int) -> int:
+    """The arm's latency in control steps, if the policy can be told it (``latency_levels``)."""
+    levels = int(policy_cfg.get("latency_levels", 0))
+    latency = int(action_latency)
+    if latency < 0 or (latency > 0 and latency >= levels):
+        told = f"0..{levels - 1}" if levels > 1 else "none (the policy has no latency input)"
+        raise S2RError(f"Action latency {latency} cannot be given to this policy: it was built to be told "
+                       f"latencies {told} control steps (policy.latency_levels = {levels}). Pass the latency "
+                       "measured on the arm within that range, or 0.")
+    return latency
+
+
+def spec_from_interface(iface: dict[str, Any], policy_cfg: dict[str, Any], n_execute: int,
+                        action_latency: int = 0) -> DeploySpec:
     chunk = int(policy_cfg.get("chunk", 1))
     if not 1 <= n_execute <= chunk:
         raise S2RError(f"n_execute must be between 1 and the policy's chunk ({chunk}), got {n_execute}.")
+    latency = check_latency(policy_cfg, action_latency)
     pol_cams = list(policy_cfg.get("cameras", iface["camera_names"]))
     if policy_cfg.get("use_depth"):
         no_depth = [c for c in pol_cams if not iface["camera_calibration"].get(c, {}).get("has_depth")]
@@ -29,7 +43,8 @@ def spec_from_interface(iface: dict[str, Any], policy_cfg: dict[str, Any], n_exe
         proprio_dim=int(policy_cfg["proprio_dim"]), action_dim=int(policy_cfg["action_dim"]), chunk=chunk,
         n_execute=n_execute, action_low=iface["action_low"], action_high=iface["action_high"],
         instructions=iface["instructions"], control_mode=iface["control_mode"],
-        action_units=iface["action_units"], use_depth=bool(policy_cfg.get("use_depth", False)))
+        action_units=iface["action_units"], use_depth=bool(policy_cfg.get("use_depth", False)),
+        action_latency=latency)
 
 
 def sidecar_meta(iface: dict[str, Any], extra: dict[str, Any]) -> dict[str, Any]:
@@ -40,11 +55,12 @@ def sidecar_meta(iface: dict[str, Any], extra: dict[str, Any]) -> dict[str, Any]
 
 def export_for_env(policy: nn.Module, policy_cfg: dict[str, Any], iface: dict[str, Any], out_dir: str | Path,
                    n_execute: int, formats: tuple[str, ...] = ("torchscript", "pt2", "onnx"),
-                   extra_meta: dict[str, Any] | None = None, log: Callable[[str], None] = print) -> dict[str, Any]:
+                   extra_meta: dict[str, Any] | None = None, log: Callable[[str], None] = print,
+                   action_latency: int = 0) -> dict[str, Any]:
     from s2r.export.bundle import export_policy
     from s2r.language import embed_instructions
 
-    spec = spec_from_interface(iface, policy_cfg, n_execute)
+    spec = spec_from_interface(iface, policy_cfg, n_execute, action_latency)
     lang = embed_instructions(list(spec.instructions))
     return export_policy(policy, spec, lang, out_dir, sidecar_meta(iface, extra_meta or {}), formats, log=log)
 
@@ -68,15 +84,18 @@ def load_run_policy(run: Path, stage: str = "best", checkpoint: str | None = Non
 
 def export_run(run_dir: str | Path, out_dir: str | Path | None = None, checkpoint: str | None = None,
                n_execute: int | None = None, formats: tuple[str, ...] = ("torchscript", "pt2", "onnx"),
-               stage: str = "best", env: Any = None, log: Callable[[str], None] = print) -> dict[str, Any]:
+               stage: str = "best", env: Any = None, log: Callable[[str], None] = print,
+               action_latency: int = 0) -> dict[str, Any]:
     """Export a run's policy; the interface (calibration, bounds, joints) comes from one reset of
-    the run's env (``env`` may be passed in to reuse one)."""
+    the run's env (``env`` may be passed in to reuse one). ``action_latency``: the arm's, in
+    control steps, baked in for a policy that is told it."""
     from s2r.config import to_dict
     from s2r.export.record import interface
 
     run = Path(run_dir)
     policy, cfg, which, trained = load_run_policy(run, stage, checkpoint)
     pcfg = to_dict(policy.config)
+    check_latency(pcfg, action_latency)  # before the env is built
     own_env = env is None
     if own_env:
         from s2r.envs.make import make_env
@@ -93,4 +112,5 @@ def export_run(run_dir: str | Path, out_dir: str | Path | None = None, checkpoin
         return export_for_env(policy, pcfg, iface, out, n_exec, formats,
                               {"run": str(run.resolve()), "checkpoint": which,
                                "policy_name": cfg.policy.get("name", "chunk_vla"),
-                               "rig": cfg.env.cameras, "train_tasks": list(cfg.env.tasks)}, log=log)
+                               "rig": cfg.env.cameras, "train_tasks": list(cfg.env.tasks)}, log=log,
+                              action_latency=action_latency)

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+import torch
 
 from s2r.cli import main
 from s2r.domain_rand import check_draw
@@ -283,6 +284,8 @@ def test_torchrl_env_carries_the_transfer_draw_for_a_privileged_critic():
         assert draw[0, GROUPS.index("actuation")] == 1.0
         lat = len(GROUPS) + len(TRANSFER["physics"])
         assert float(draw[0, lat]) in (0.0, 0.5, 1.0)     # latency 0, 1 or 2 steps
+        # the policy is told the same latency, in control steps (0 when actuation is off)
+        assert torch.equal(td["next", "action_latency"], torch.full((3, 1), 2.0 * float(draw[0, lat])))
     finally:
         env.close()
 

@@ -188,3 +188,32 @@ def test_object_point_policy_exports_with_parity(tmp_path):
     side = export_policy(pol, sp, torch.randn(len(INSTR), 384), tmp_path, {"robot": "panda"}, log=lambda s: None)
     for fmt in ("torchscript", "pt2", "onnx"):
         assert side["artifacts"][fmt]["max_abs_diff"] <= TOLERANCE[fmt], (fmt, side["artifacts"][fmt])
+
+
+def test_latency_is_baked_into_the_module_and_recorded(tmp_path):
+    """``s2r export --latency N`` tells a policy with a trained latency input the arm's latency:
+    the artifact then acts as the eager policy told N, and the sidecar records it."""
+    from s2r.export.from_run import check_latency
+    from s2r.export.runtime import ExportedPolicy
+
+    pol = make_policy()
+    with torch.no_grad():
+        pol.latency_emb.weight[1:] = torch.randn(2, pol.latency_emb.weight.shape[1])
+    lang = torch.randn(len(INSTR), 384)
+    ex = example_inputs(spec(), 1, 5)
+    acts = {}
+    for steps in (0, 2):
+        s = spec()
+        s.action_latency = steps
+        side = export_policy(pol, s, lang, tmp_path / str(steps), formats=("torchscript", "onnx"), log=lambda m: None)
+        assert side["action_latency"] == steps
+        assert side["artifacts"]["onnx"]["max_abs_diff"] <= TOLERANCE["onnx"]
+        acts[steps] = ExportedPolicy(tmp_path / str(steps) / "policy.pt")(*[t.numpy() for t in ex])
+        with torch.no_grad():
+            assert abs(build_deploy(pol, s, lang)(*ex).numpy() - acts[steps]).max() <= 1e-5
+    assert abs(acts[0] - acts[2]).max() > 1e-4
+    assert check_latency({"latency_levels": 3}, 2) == 2
+    with pytest.raises(S2RError, match="told latencies 0..2"):
+        check_latency({"latency_levels": 3}, 3)
+    with pytest.raises(S2RError, match="no latency input"):
+        check_latency({"latency_levels": 0}, 1)

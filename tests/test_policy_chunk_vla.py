@@ -145,3 +145,31 @@ class _Deploy(torch.nn.Module):
     def forward(self, rgb, intrinsic, extrinsic, proprio, lang):
         return self.pol.predict_chunk({"rgb": rgb, "intrinsic": intrinsic, "extrinsic": extrinsic,
                                        "proprio": proprio, "lang": lang})
+
+
+def test_latency_input_is_unused_until_trained_and_old_checkpoints_load():
+    """Row 0 of the latency embedding is fixed at zero and the others start at zero, so an
+    imitation policy is the same function whatever latency it is told; once PPO has trained a
+    row, that latency changes the chunk. A state dict from before the input loads with zeros."""
+    pol = small_policy().eval()
+    b = make_batch(3)
+    plain = pol.predict_chunk(b)
+    for steps in (0.0, 1.0, 2.0, 7.0):
+        told = dict(b, action_latency=torch.full((3, 1), steps))
+        assert torch.equal(pol.predict_chunk(told), plain)
+    with torch.no_grad():
+        pol.latency_emb.weight[2] += 0.5
+    out = pol.predict_chunk(dict(b, action_latency=torch.tensor([[0.0], [2.0], [1.0]])))
+    assert torch.equal(out[0], plain[0]) and torch.equal(out[2], plain[2])
+    assert not torch.allclose(out[1], plain[1])
+    clamped = pol.predict_chunk(dict(b, action_latency=torch.full((3, 1), 5.0)))  # past the last row
+    assert torch.equal(clamped, pol.predict_chunk(dict(b, action_latency=torch.full((3, 1), 2.0))))
+    # gradients never reach the padding row
+    pol.train()
+    pol.predict_chunk(dict(b, action_latency=torch.zeros(3, 1))).sum().backward()
+    assert pol.latency_emb.weight.grad is None or not pol.latency_emb.weight.grad[0].any()
+
+    old = {k: v for k, v in pol.state_dict().items() if not k.startswith("latency_emb")}
+    fresh = small_policy()
+    fresh.load_state_dict(old)
+    assert not fresh.latency_emb.weight.any()

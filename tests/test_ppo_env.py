@@ -395,3 +395,35 @@ def test_ppo_seed_makes_a_rerun_collect_and_update_the_same(tmp_path):
         assert a[1][key] == b[1][key]
     assert all(torch.equal(wa[k], wb[k]) for k in wa)
     assert a[0]["loss_critic"] != c[0]["loss_critic"]
+
+
+def test_ppo_actor_tells_the_policy_the_latency_and_trains_its_embedding():
+    """The actor reads ``action_latency`` from the collected data (TorchRL env → the policy's
+    batch): the imitation policy ignores it, and PPO's gradient reaches the latency rows."""
+    from s2r.envs.torchrl_env import make_torchrl_env
+    from s2r.trainers.ppo import LangLookup, make_actor, policy_obs_keys
+    from torchrl.envs.transforms import UnaryTransform
+
+    env = make_torchrl_env("PickCube", "panda", "stereo", "L0", image_size=(128, 128), seed=0, transfer="actuation",
+                           max_episode_steps=4)
+    env = env.append_transform(UnaryTransform(in_keys=["instruction_id"], out_keys=["lang"],
+                                              fn=LangLookup(torch.randn(8, 384))))
+    try:
+        td = env.reset()
+    finally:
+        env.close()
+    pol = tiny_policy()
+    assert "action_latency" in policy_obs_keys(pol)
+    actor, mean = make_actor(pol, -2.0, execute=2)
+    td = td.unsqueeze(0).expand(2).clone()
+    td["action_latency"] = torch.tensor([[0.0], [2.0]])
+    out = mean(td.clone())
+    assert torch.allclose(out["loc"][0], out["loc"][1], atol=1e-6)   # one observation, latency 0 and 2
+    base = out["loc"].detach().clone()
+    out["loc_norm"][1].sum().backward()
+    grad = pol.latency_emb.weight.grad
+    assert grad[2].abs().sum() > 0 and not grad[0].any() and not grad[1].any()
+    with torch.no_grad():
+        pol.latency_emb.weight[2] += 1.0
+    moved = mean(td.clone())["loc"]
+    assert torch.equal(moved[0], base[0]) and not torch.allclose(moved[1], base[1], atol=1e-4)

@@ -23,6 +23,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--n-execute", type=int, default=None,
                    help="actions of each predicted chunk the module returns (default: the run's "
                    "eval.bc_execute_steps for an imitation checkpoint, eval.execute_steps for PPO)")
+    p.add_argument("--latency", type=int, default=0,
+                   help="the arm's action latency in control steps, measured on the bench: baked into the "
+                   "module for a policy that is told it (policy.latency_levels; PPO under actuation "
+                   "randomization learns to use it), recorded in policy.json (default 0)")
     p.add_argument("--formats", default="torchscript,pt2,onnx",
                    help="comma-separated subset of torchscript,pt2,onnx")
     p.set_defaults(func=run)
@@ -32,7 +36,8 @@ def run(args: argparse.Namespace) -> int:
     from s2r.export.from_run import export_run
 
     formats = tuple(f.strip() for f in args.formats.split(",") if f.strip())
-    side = export_run(args.run, args.out, args.checkpoint, args.n_execute, formats, stage=args.stage)
+    side = export_run(args.run, args.out, args.checkpoint, args.n_execute, formats, stage=args.stage,
+                      action_latency=args.latency)
     print(f"wrote {', '.join(a['file'] for a in side['artifacts'].values())} and policy.json "
           f"(robot {side['robot']}, cameras {[c['name'] for c in side['cameras']]}, "
           f"action {side['action']['dim']}-D {side['control_mode']})")
