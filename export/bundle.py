@@ -64,6 +64,7 @@ def make_sidecar(spec: DeploySpec, meta: dict[str, Any]) -> dict[str, Any]:
         "proprio_dim": spec.proprio_dim,
         "use_depth": spec.use_depth,
         "action_latency": spec.action_latency,
+        "compensate_latency": spec.compensate_latency,
         "instructions": spec.instructions,
         "inputs": input_layout(spec),
         "outputs": {"action": {"dtype": "float32", "shape": ["B", spec.n_execute, spec.action_dim],

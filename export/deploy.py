@@ -7,7 +7,8 @@ and returns actions in robot units, with every pre/post-processing step inside i
 
 Pre: resize each camera image to the policy's training resolution (and scale K to match).
 Policy: ``predict_chunk`` (normalises images and proprio itself, returns normalised actions).
-Post: un-normalise (mean/std buffers), keep the first ``n_execute`` actions of the chunk, clamp.
+Post: un-normalise (mean/std buffers), keep ``n_execute`` actions of the chunk (the first ones, or
+from the arm's action latency on: latency compensation), clamp.
 Wraps ANY module implementing ``predict_chunk(batch) -> [B, chunk, A]`` (docs/architecture.md).
 """
 from __future__ import annotations
@@ -71,6 +72,8 @@ class DeploySpec:
     use_depth: bool = False              # adds a depth input [B,N,H,W,1] float32 metres
     action_latency: int = 0              # control steps from a command to its execution on the arm
                                          # (measured on the bench), baked in: the policy is told it
+    compensate_latency: bool = True      # return the chunk from its action_latency-th action on (the
+                                         # action planned for when a command sent now takes effect)
     extra: dict[str, Any] = field(default_factory=dict)
 
 
@@ -86,6 +89,9 @@ class DeployPolicy(nn.Module):
         self.n_cam = len(spec.cameras)
         self.proprio_dim = int(spec.proprio_dim)
         self.n_execute = int(spec.n_execute)
+        # latency compensation, as eval.compensate_latency executes chunks in simulation
+        start = int(spec.action_latency) if spec.compensate_latency else 0
+        self.start = max(0, min(start, int(spec.chunk) - self.n_execute))
         self.resize = (self.cam_h, self.cam_w) != (self.pol_h, self.pol_w)
         self.instructions: List[str] = list(spec.instructions)
         self.register_buffer("lang_table", lang_table.detach().float().clone())
@@ -125,7 +131,7 @@ class DeployPolicy(nn.Module):
         torch._assert(proprio.shape[-1] == self.proprio_dim, "proprio has the wrong size")
 
     def _post(self, chunk: Tensor) -> Tensor:
-        act = chunk[:, : self.n_execute] * self.action_std + self.action_mean
+        act = chunk[:, self.start: self.start + self.n_execute] * self.action_std + self.action_mean
         return torch.maximum(torch.minimum(act, self.action_high), self.action_low)
 
     def forward(self, rgb: Tensor, proprio: Tensor, instruction: Tensor, intrinsic: Tensor,

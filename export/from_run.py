@@ -12,24 +12,36 @@ from s2r.errors import S2RError
 from s2r.export.deploy import DeploySpec
 
 
-def check_latency(policy_cfg: dict[str, Any], action_latency: int) -> int:
-    """The arm's latency in control steps, if the policy can be told it (``latency_levels``)."""
-    levels = int(policy_cfg.get("latency_levels", 0))
+def check_latency(policy_cfg: dict[str, Any], action_latency: int, n_execute: int = 1,
+                  compensate: bool = False) -> int:
+    """The arm's latency in control steps, if this policy can use it: told it (``latency_levels``:
+    0..levels-1), and/or executing its chunk from that action on (``compensate``), which needs
+    ``latency + n_execute`` <= the chunk."""
+    levels, chunk = int(policy_cfg.get("latency_levels", 0)), int(policy_cfg.get("chunk", 1))
     latency = int(action_latency)
-    if latency < 0 or (latency > 0 and latency >= levels):
-        told = f"0..{levels - 1}" if levels > 1 else "none (the policy has no latency input)"
-        raise S2RError(f"Action latency {latency} cannot be given to this policy: it was built to be told "
-                       f"latencies {told} control steps (policy.latency_levels = {levels}). Pass the latency "
-                       "measured on the arm within that range, or 0.")
+    told = f"0..{levels - 1}" if levels > 1 else "none (the policy has no latency input)"
+    problem = ""
+    if latency < 0:
+        problem = "it is negative"
+    elif latency > 0 and levels > 1 and latency >= levels:
+        problem = f"the policy was built to be told latencies {told} control steps (policy.latency_levels = {levels})"
+    elif latency > 0 and levels <= 1 and not compensate:
+        problem = f"the policy is told latencies {told} and latency compensation is off, so nothing would use it"
+    elif compensate and latency + n_execute > chunk:
+        problem = (f"with latency compensation the module returns actions {latency}..{latency + n_execute - 1} "
+                   f"of each chunk, and the policy predicts {chunk}")
+    if problem:
+        raise S2RError(f"Action latency {latency} cannot be given to this policy: {problem}. Pass the latency "
+                       "measured on the arm (control steps, 0 for none) within that range, or fewer --n-execute.")
     return latency
 
 
 def spec_from_interface(iface: dict[str, Any], policy_cfg: dict[str, Any], n_execute: int,
-                        action_latency: int = 0) -> DeploySpec:
+                        action_latency: int = 0, compensate_latency: bool = True) -> DeploySpec:
     chunk = int(policy_cfg.get("chunk", 1))
     if not 1 <= n_execute <= chunk:
         raise S2RError(f"n_execute must be between 1 and the policy's chunk ({chunk}), got {n_execute}.")
-    latency = check_latency(policy_cfg, action_latency)
+    latency = check_latency(policy_cfg, action_latency, n_execute, compensate_latency)
     pol_cams = list(policy_cfg.get("cameras", iface["camera_names"]))
     if policy_cfg.get("use_depth"):
         no_depth = [c for c in pol_cams if not iface["camera_calibration"].get(c, {}).get("has_depth")]
@@ -44,7 +56,7 @@ def spec_from_interface(iface: dict[str, Any], policy_cfg: dict[str, Any], n_exe
         n_execute=n_execute, action_low=iface["action_low"], action_high=iface["action_high"],
         instructions=iface["instructions"], control_mode=iface["control_mode"],
         action_units=iface["action_units"], use_depth=bool(policy_cfg.get("use_depth", False)),
-        action_latency=latency)
+        action_latency=latency, compensate_latency=bool(compensate_latency))
 
 
 def sidecar_meta(iface: dict[str, Any], extra: dict[str, Any]) -> dict[str, Any]:
@@ -56,11 +68,11 @@ def sidecar_meta(iface: dict[str, Any], extra: dict[str, Any]) -> dict[str, Any]
 def export_for_env(policy: nn.Module, policy_cfg: dict[str, Any], iface: dict[str, Any], out_dir: str | Path,
                    n_execute: int, formats: tuple[str, ...] = ("torchscript", "pt2", "onnx"),
                    extra_meta: dict[str, Any] | None = None, log: Callable[[str], None] = print,
-                   action_latency: int = 0) -> dict[str, Any]:
+                   action_latency: int = 0, compensate_latency: bool = True) -> dict[str, Any]:
     from s2r.export.bundle import export_policy
     from s2r.language import embed_instructions
 
-    spec = spec_from_interface(iface, policy_cfg, n_execute, action_latency)
+    spec = spec_from_interface(iface, policy_cfg, n_execute, action_latency, compensate_latency)
     lang = embed_instructions(list(spec.instructions))
     return export_policy(policy, spec, lang, out_dir, sidecar_meta(iface, extra_meta or {}), formats, log=log)
 
@@ -85,17 +97,20 @@ def load_run_policy(run: Path, stage: str = "best", checkpoint: str | None = Non
 def export_run(run_dir: str | Path, out_dir: str | Path | None = None, checkpoint: str | None = None,
                n_execute: int | None = None, formats: tuple[str, ...] = ("torchscript", "pt2", "onnx"),
                stage: str = "best", env: Any = None, log: Callable[[str], None] = print,
-               action_latency: int = 0) -> dict[str, Any]:
+               action_latency: int = 0, compensate_latency: bool | None = None) -> dict[str, Any]:
     """Export a run's policy; the interface (calibration, bounds, joints) comes from one reset of
     the run's env (``env`` may be passed in to reuse one). ``action_latency``: the arm's, in
-    control steps, baked in for a policy that is told it."""
+    control steps, baked in for a policy that is told it; ``compensate_latency`` (default: the run's
+    ``eval.compensate_latency``) returns each chunk from that action on, as the run evaluated it."""
     from s2r.config import to_dict
     from s2r.export.record import interface
 
     run = Path(run_dir)
     policy, cfg, which, trained = load_run_policy(run, stage, checkpoint)
     pcfg = to_dict(policy.config)
-    check_latency(pcfg, action_latency)  # before the env is built
+    compensate = cfg.eval.compensate_latency if compensate_latency is None else bool(compensate_latency)
+    n_exec = n_execute or int(cfg.eval.execute_for(trained))
+    check_latency(pcfg, action_latency, n_exec, compensate)  # before the env is built
     own_env = env is None
     if own_env:
         from s2r.envs.make import make_env
@@ -106,11 +121,11 @@ def export_run(run_dir: str | Path, out_dir: str | Path | None = None, checkpoin
     iface = interface(env, obs)
     if own_env:
         env.close()
-    n_exec = n_execute or int(cfg.eval.execute_for(trained))
     out = Path(out_dir) if out_dir else run / "export"
     with torch.no_grad():
         return export_for_env(policy, pcfg, iface, out, n_exec, formats,
                               {"run": str(run.resolve()), "checkpoint": which,
                                "policy_name": cfg.policy.get("name", "chunk_vla"),
                                "rig": cfg.env.cameras, "train_tasks": list(cfg.env.tasks)}, log=log,
-                              action_latency=action_latency)
+                              action_latency=action_latency,
+                              compensate_latency=compensate)

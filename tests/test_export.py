@@ -212,8 +212,30 @@ def test_latency_is_baked_into_the_module_and_recorded(tmp_path):
         with torch.no_grad():
             assert abs(build_deploy(pol, s, lang)(*ex).numpy() - acts[steps]).max() <= 1e-5
     assert abs(acts[0] - acts[2]).max() > 1e-4
-    assert check_latency({"latency_levels": 3}, 2) == 2
+    cfg = {"latency_levels": 3, "chunk": 8}
+    assert check_latency(cfg, 2, 4, compensate=True) == 2
     with pytest.raises(S2RError, match="told latencies 0..2"):
-        check_latency({"latency_levels": 3}, 3)
-    with pytest.raises(S2RError, match="no latency input"):
-        check_latency({"latency_levels": 0}, 1)
+        check_latency(cfg, 3, 4)
+    with pytest.raises(S2RError, match="nothing would use it"):
+        check_latency({"latency_levels": 0, "chunk": 8}, 1, 4)
+    assert check_latency({"latency_levels": 0, "chunk": 8}, 1, 4, compensate=True) == 1
+    assert check_latency(cfg, 2, 6, compensate=True) == 2
+    with pytest.raises(S2RError, match="actions 2..8 of each chunk"):
+        check_latency(cfg, 2, 7, compensate=True)
+
+
+def test_latency_compensation_returns_the_chunk_from_the_latency_on():
+    """With ``compensate_latency`` the module returns actions L..L+n-1 of the chunk (what the arm
+    executes once a command sent now takes effect), without it the first n."""
+    pol = make_policy()
+    lang = torch.randn(len(INSTR), 384)
+    ex = example_inputs(spec(), 2, 1)
+    s = spec()
+    s.n_execute = s.chunk  # the whole chunk, to index into it
+    with torch.no_grad():
+        full = build_deploy(pol, s, lang)(*ex)
+        for steps, comp, first in ((2, True, 2), (2, False, 0), (0, True, 0), (7, True, 4)):
+            sp = spec()
+            sp.action_latency, sp.compensate_latency = steps, comp
+            out = build_deploy(pol, sp, lang)(*ex)
+            assert torch.equal(out, full[:, first:first + sp.n_execute]), (steps, comp)

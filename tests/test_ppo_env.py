@@ -427,3 +427,30 @@ def test_ppo_actor_tells_the_policy_the_latency_and_trains_its_embedding():
         pol.latency_emb.weight[2] += 1.0
     moved = mean(td.clone())["loc"]
     assert torch.equal(moved[0], base[0]) and not torch.allclose(moved[1], base[1], atol=1e-4)
+
+
+def test_latency_compensation_executes_each_chunk_from_the_latency_on():
+    """``executed_actions`` picks actions L..L+k-1 of each sample's chunk (L clamped to C - k);
+    the PPO actor with ``compensate`` acts with them, so PPO trains what the evaluation runs."""
+    from s2r.trainers.batching import executed_actions
+    from s2r.trainers.ppo import ChunkActorMean
+
+    chunk = torch.arange(2 * 6 * 2, dtype=torch.float32).reshape(2, 6, 2)
+    assert torch.equal(executed_actions(chunk, 3), chunk[:, :3])
+    out = executed_actions(chunk, 3, torch.tensor([[2.0], [9.0]]))
+    assert torch.equal(out[0], chunk[0, 2:5]) and torch.equal(out[1], chunk[1, 3:6])
+
+    pol = tiny_policy()
+    from test_policy_chunk_vla import make_batch
+
+    b = make_batch(2, size=128, chunk=4)
+    b["proprio"] = torch.randn(2, 25)
+    latency = torch.tensor([[0.0], [2.0]])
+    tensors = [b["rgb"][:, 0], b["intrinsic"][:, 0], b["extrinsic"][:, 0], b["rgb"][:, 1], b["intrinsic"][:, 1],
+               b["extrinsic"][:, 1], b["proprio"], b["lang"], latency]
+    full = pol.predict_chunk({k: b[k] for k in ("rgb", "intrinsic", "extrinsic", "proprio", "lang")})
+    loc_norm = ChunkActorMean(pol, -2.0, execute=2, compensate=True)(*tensors)[0]
+    assert torch.allclose(loc_norm[0], full[0, 0:2].flatten(), atol=1e-6)
+    assert torch.allclose(loc_norm[1], full[1, 2:4].flatten(), atol=1e-6)
+    plain = ChunkActorMean(pol, -2.0, execute=2)(*tensors)[0]
+    assert torch.allclose(plain[1], full[1, 0:2].flatten(), atol=1e-6)

@@ -54,5 +54,18 @@ def obs_to_batch(obs: Any, cameras: list[str], lang: Tensor, *, depth: bool = Fa
     return batch
 
 
+def executed_actions(chunk: Tensor, k: int, latency: Tensor | None = None) -> Tensor:
+    """The ``k`` actions [B, k, A] of each predicted chunk [B, C, A] that are executed before the
+    next decision: from index 0, or, with the episode's action latency L known (latency
+    compensation), from index L, the action planned for the step at which a command sent now takes
+    effect (L clamped to C - k). Why: under an L-step latency the first L actions of a new chunk
+    would run L steps late, and the imitation policy's success at L = 2 falls by half."""
+    if latency is None:
+        return chunk[:, :k]
+    start = latency.reshape(-1).round().long().clamp(0, chunk.shape[1] - k)
+    idx = start[:, None] + torch.arange(k, device=chunk.device)
+    return torch.gather(chunk, 1, idx[..., None].expand(-1, -1, chunk.shape[-1]))
+
+
 def mapping_to_device(batch: Mapping[str, Tensor], device: str | torch.device) -> dict[str, Tensor]:
     return {k: v.to(device) for k, v in batch.items()}

@@ -28,6 +28,7 @@ class EvalJob:
     execute_steps: int
     video_dir: str
     tag: str
+    compensate_latency: bool = False
 
 
 def _instruction_lang(text: str) -> torch.Tensor:
@@ -39,11 +40,13 @@ def _instruction_lang(text: str) -> torch.Tensor:
 @torch.no_grad()
 def run_episode(env, policy, seed: int, execute_steps: int, record: bool = False,
                 lang_fn: Callable[[str], torch.Tensor] = _instruction_lang,
-                on_step: Callable[[dict], None] | None = None) -> dict[str, Any]:
+                on_step: Callable[[dict], None] | None = None, compensate_latency: bool = False) -> dict[str, Any]:
     """One episode to the env's time limit (terminations on success are ignored, so
-    success_at_end is the state at the last step). ``on_step`` sees every step's info."""
+    success_at_end is the state at the last step). ``on_step`` sees every step's info.
+    ``compensate_latency``: each chunk executes from the episode's action latency on
+    (``executed_actions``; ``eval.compensate_latency``)."""
     from s2r.envs.wrappers import render_skipped
-    from s2r.trainers.batching import obs_to_batch
+    from s2r.trainers.batching import executed_actions, obs_to_batch
 
     cfg = policy.config
     obs, info = env.reset(seed=seed)
@@ -54,8 +57,8 @@ def run_episode(env, policy, seed: int, execute_steps: int, record: bool = False
     while True:
         if not queue:
             batch = obs_to_batch(obs, cfg.cameras, lang, depth=cfg.use_depth, unbatched=True)
-            chunk = policy.act_chunk(batch)[0, :execute_steps].numpy()
-            queue = list(chunk)
+            latency = batch.get("action_latency") if compensate_latency else None
+            queue = list(executed_actions(policy.act_chunk(batch), execute_steps, latency)[0].numpy())
         action = queue.pop(0)
         # the policy reads the next observation only when the chunk is spent (a video reads all)
         with render_skipped(env, skip=bool(queue) and not record):
@@ -113,7 +116,8 @@ def _run_job(job: EvalJob) -> list[dict[str, Any]]:
     try:
         for s in job.seeds:
             record = s in job.video_seeds
-            r = run_episode(env, policy, s, job.execute_steps, record=record)
+            r = run_episode(env, policy, s, job.execute_steps, record=record,
+                            compensate_latency=job.compensate_latency)
             frames = r.pop("frames")
             if record and frames:
                 ok = "success" if r["success_once"] else "fail"
@@ -132,7 +136,7 @@ def eval_seeds(n: int, offset: int) -> list[int]:
 def evaluate_policy(policy: torch.nn.Module, policy_name: str, *, tasks: list[str], levels: list[str],
                     episodes: int, env: dict[str, Any], seed_offset: int, workers: int,
                     execute_steps: int, video_dir: Path, videos: int, video_level: str, tag: str,
-                    progress: bool = True,
+                    progress: bool = True, compensate_latency: bool = False,
                     on_level_done: Callable[[str, str, list[dict]], None] | None = None,
                     skip: set[tuple[str, str]] = frozenset()) -> list[dict[str, Any]]:
     """Per-episode results for every (task, level) not in ``skip``. Each finished (task, level)
@@ -154,7 +158,7 @@ def evaluate_policy(policy: torch.nn.Module, policy_name: str, *, tasks: list[st
                 part = seeds[w::n_split]
                 if part:
                     jobs.append(EvalJob(task, level, part, [s for s in vids if s in part], env, policy_name,
-                                        pcfg, state, execute_steps, str(video_dir), tag))
+                                        pcfg, state, execute_steps, str(video_dir), tag, compensate_latency))
     results: list[dict[str, Any]] = []
     pending: dict[tuple[str, str], list[dict]] = {}
     remaining = {(j.task, j.level): 0 for j in jobs}

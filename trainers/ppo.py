@@ -35,6 +35,7 @@ from tensordict.nn import TensorDictModule
 from torch import Tensor
 
 from s2r.io import load_torch, save_torch_atomic
+from s2r.trainers.batching import executed_actions
 
 
 class LangLookup:
@@ -131,18 +132,21 @@ def obs_keys(cameras: list[str], depth: bool, latency: bool = False) -> list:
     return keys + ["proprio", "lang"] + (["action_latency"] if latency else [])
 
 
-def policy_obs_keys(policy: nn.Module) -> list:
+def policy_obs_keys(policy: nn.Module, compensate: bool = False) -> list:
+    """The actor's inputs for ``policy``; the latency is read when the policy is told it or when
+    the executed actions start at it (``compensate``)."""
     cfg = policy.config
-    return obs_keys(cfg.cameras, cfg.use_depth, int(getattr(cfg, "latency_levels", 0)) > 1)
+    return obs_keys(cfg.cameras, cfg.use_depth, compensate or int(getattr(cfg, "latency_levels", 0)) > 1)
 
 
 class ChunkActorMean(nn.Module):
     """Flat obs tensors → (loc, scale) in env units, plus ``loc_norm`` (normalised units)."""
 
-    def __init__(self, policy: nn.Module, init_log_std: float, execute: int = 1) -> None:
+    def __init__(self, policy: nn.Module, init_log_std: float, execute: int = 1, compensate: bool = False) -> None:
         super().__init__()
         self.policy = policy
         self.execute = int(execute)
+        self.compensate = bool(compensate)  # execute each chunk from the told latency on (eval.compensate_latency)
         cfg = policy.config
         self.cameras, self.depth = list(cfg.cameras), bool(cfg.use_depth)
         self.log_std = nn.Parameter(torch.full((cfg.action_dim,), float(init_log_std)))
@@ -170,7 +174,8 @@ class ChunkActorMean(nn.Module):
     def forward(self, *tensors: Tensor) -> tuple[Tensor, Tensor, Tensor]:
         b, unbatched = self.batch_from(tensors)
         lead = tensors[self._proprio_index()].shape[:-1]
-        chunk = self.policy.predict_chunk(b)[:, :self.execute]           # [B, k, A] normalised
+        latency = b.get("action_latency") if self.compensate else None
+        chunk = executed_actions(self.policy.predict_chunk(b), self.execute, latency)  # [B, k, A] normalised
         loc_norm = chunk.flatten(1)
         loc = self.policy.unnormalize_action(chunk).flatten(1)
         scale = (self.log_std.exp() * self.policy.action_std).repeat(self.execute).expand_as(loc)
@@ -180,12 +185,13 @@ class ChunkActorMean(nn.Module):
         return tuple(x.reshape(*lead, x.shape[-1]) for x in out)
 
 
-def make_actor(policy: nn.Module, init_log_std: float, execute: int = 1):
-    """(ProbabilisticActor, its mean TensorDictModule); actions are ``execute`` chunk steps."""
+def make_actor(policy: nn.Module, init_log_std: float, execute: int = 1, compensate: bool = False):
+    """(ProbabilisticActor, its mean TensorDictModule); actions are ``execute`` chunk steps (from the
+    told latency on with ``compensate``)."""
     from torchrl.modules import IndependentNormal, ProbabilisticActor
 
     cfg = policy.config
-    module = TensorDictModule(ChunkActorMean(policy, init_log_std, execute), in_keys=policy_obs_keys(policy),
+    module = TensorDictModule(ChunkActorMean(policy, init_log_std, execute, compensate), in_keys=policy_obs_keys(policy, compensate),
                               out_keys=["loc_norm", "loc", "scale"])
     actor = ProbabilisticActor(module, in_keys=["loc", "scale"], distribution_class=IndependentNormal,
                                return_log_prob=True)
@@ -241,11 +247,14 @@ def bc_weight(cfg, frames: int) -> float:
 def train_ppo(policy: nn.Module, cfg, env_cfg: dict[str, Any], tasks: list[str], rand: str,
               ckpt_path: Path, *, privileged_dim: int, log: Callable[[int, dict[str, float]], None],
               progress: bool = True, execute: int = 1,
-              snapshot: Callable[[int, nn.Module], None] | None = None) -> nn.Module:
+              snapshot: Callable[[int, nn.Module], None] | None = None,
+              compensate_latency: bool = False) -> nn.Module:
     """Fine-tune ``policy`` (in place) with PPO; resumes from ``ckpt_path``. Returns the policy.
     ``execute``: chunk actions per decision (the evaluation's ``execute_steps`` for PPO).
     ``snapshot(batches, policy)`` is called every ``cfg.snapshot_every`` batches (never at 0) and after
-    the last one, before that batch's checkpoint, so a resumed run never misses a snapshot."""
+    the last one, before that batch's checkpoint, so a resumed run never misses a snapshot.
+    ``compensate_latency``: each decision's actions start at the told latency's index of the chunk,
+    as the evaluation executes them (``eval.compensate_latency``)."""
     from torchrl.collectors import MultiSyncCollector
     from torchrl.objectives import ClipPPOLoss
     from torchrl.objectives.value import GAE
@@ -259,7 +268,7 @@ def train_ppo(policy: nn.Module, cfg, env_cfg: dict[str, Any], tasks: list[str],
         for p in policy.encoder.parameters():
             p.requires_grad_(False)
     k = max(1, min(int(execute), policy.config.chunk))
-    actor, actor_mean = make_actor(policy, cfg.init_log_std, k)
+    actor, actor_mean = make_actor(policy, cfg.init_log_std, k, compensate_latency)
     ck = load_torch(ckpt_path) if ckpt_path.is_file() else None
     from s2r.domain_rand.transfer import TRANSFER_DIM
 
@@ -392,8 +401,8 @@ def _update(data: TensorDict, actor_mean, critic, reference, loss_mod, gae, opt,
     with torch.no_grad():
         gae(data)
         flat = data.reshape(-1)
-        keys = policy_obs_keys(reference)
-        ref_mod = ChunkActorMean(reference, 0.0, execute)
+        keys = actor_mean.in_keys  # the imitation policy's actions, executed as the actor's are
+        ref_mod = ChunkActorMean(reference, 0.0, execute, actor_mean.module.compensate)
         ref = [ref_mod(*[flat.get(k)[i:i + 100] for k in keys])[0] for i in range(0, flat.numel(), 100)]
         flat.set("ref_loc_norm", torch.cat(ref))
     sums: dict[str, float] = {}

@@ -314,7 +314,7 @@ def training_level_episodes(cfg: TrainConfig, run_dir: Path, policy: torch.nn.Mo
                            env=env_kwargs(cfg), seed_offset=seed_offset, workers=cfg.eval.workers,
                            execute_steps=min(cfg.eval.execute_for(stage), policy.config.chunk),
                            video_dir=run_dir / "videos", videos=0, video_level=cfg.env.rand, tag=tag,
-                           progress=progress)
+                           progress=progress, compensate_latency=cfg.eval.compensate_latency)
 
 
 def cached_episodes(cfg: TrainConfig, run_dir: Path, cand: str, path: Path, cache: Path, episodes: int,
@@ -400,7 +400,8 @@ def stage_eval(cfg: TrainConfig, run_dir: Path, stage: str, logger, progress: bo
                     env=env_kwargs(cfg),
                     seed_offset=cfg.eval.seed_offset, workers=cfg.eval.workers, execute_steps=execute,
                     video_dir=run_dir / "videos", videos=cfg.eval.videos, video_level=cfg.env.rand,
-                    tag=tag, progress=progress, on_level_done=done, skip=skip)
+                    tag=tag, progress=progress, on_level_done=done, skip=skip,
+                    compensate_latency=cfg.eval.compensate_latency)
     results = []
     for task in cfg.env.tasks:
         for lv in levels:
@@ -452,7 +453,8 @@ def stage_ppo(cfg: TrainConfig, run_dir: Path, logger, progress: bool) -> torch.
 
     policy = train_ppo(policy, cfg.ppo, env_cfg, tasks, cfg.env.rand, ckpt, privileged_dim=priv,
                        log=lambda s, v: logger.log("ppo", s, v), progress=progress,
-                       execute=cfg.eval.execute_for("ppo"), snapshot=snapshot)
+                       execute=cfg.eval.execute_for("ppo"), snapshot=snapshot,
+                       compensate_latency=cfg.eval.compensate_latency)
     save_policy(run_dir / "checkpoints" / "ppo.pt", policy.eval(), name, "ppo")
     return policy
 
