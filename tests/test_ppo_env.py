@@ -454,3 +454,32 @@ def test_latency_compensation_executes_each_chunk_from_the_latency_on():
     assert torch.allclose(loc_norm[1], full[1, 2:4].flatten(), atol=1e-6)
     plain = ChunkActorMean(pol, -2.0, execute=2)(*tensors)[0]
     assert torch.allclose(plain[1], full[1, 0:2].flatten(), atol=1e-6)
+
+
+def test_run_episode_sends_each_chunk_from_the_told_latency_on():
+    """Evaluation with ``compensate_latency`` sends actions L..L+k-1 of each chunk in an episode
+    whose latency L is 2, and the first k without it."""
+    from s2r.envs import make_env
+    from s2r.trainers.evaluate import run_episode
+
+    config = tiny_policy().config
+
+    class Numbered:  # chunk action i is i/1000 in every dimension
+        def __init__(self) -> None:
+            self.config = config
+
+        def act_chunk(self, batch):
+            return (torch.arange(config.chunk, dtype=torch.float32) / 1000)[None, :, None].expand(1, -1, 4)
+
+    env = make_env("PickCube", "panda", "stereo", "L0", transfer="actuation", max_episode_steps=4)
+    try:
+        seed = next(s for s in range(1000) if float(env.reset(seed=s)[0]["action_latency"][0]) == 2.0)
+        sent: list[float] = []
+        step = env.step
+        env.step = lambda a: (sent.append(round(float(a[0]) * 1000)), step(a))[1]
+        for compensate, expected in ((True, [2, 3, 2, 3]), (False, [0, 1, 0, 1])):
+            sent.clear()
+            run_episode(env, Numbered(), seed, 2, lang_fn=lambda s: torch.zeros(384), compensate_latency=compensate)
+            assert sent == expected, (compensate, sent)
+    finally:
+        env.close()
