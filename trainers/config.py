@@ -88,8 +88,8 @@ class PPOSection:
     minibatch: int = 1000
     lr: float = 3e-5                     # actor (fine-tuning: small)
     critic_lr: float = 1e-3
-    latency_lr: float = 3e-4             # the policy's latency input (policy.latency_levels), zero after
-                                         # imitation: at the actor's lr it could move ~0.01 in a run
+    latency_lr: float = 3e-3             # the policy's latency input (policy.latency_levels), zero after
+                                         # imitation: at 3e-4 its rows reached norm 0.06 in a run, at 3e-3 0.4-0.6
     critic_warmup_batches: int = 2       # first batches train the critic only
     gamma: float = 0.99                  # per env step: the value spans the 100-step episode (0.95 discounted
     lmbda: float = 0.95                  # a drop 20 steps ahead to a third, and PPO broke 14 of 500 seeds)
