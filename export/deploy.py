@@ -72,7 +72,7 @@ class DeploySpec:
     use_depth: bool = False              # adds a depth input [B,N,H,W,1] float32 metres
     action_latency: int = 0              # control steps from a command to its execution on the arm
                                          # (measured on the bench), baked in: the policy is told it
-    compensate_latency: bool = True      # return the chunk from its action_latency-th action on (the
+    compensate_latency: bool = False     # return the chunk from its action_latency-th action on (the
                                          # action planned for when a command sent now takes effect)
     extra: dict[str, Any] = field(default_factory=dict)
 

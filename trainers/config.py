@@ -136,9 +136,10 @@ class EvalSection:
     workers: int = 2
     execute_steps: int = 4               # PPO policy: actions executed per chunk, in PPO training too (each
                                          # PPO decision is that many chunk actions; 1 = re-plan every step)
-    compensate_latency: bool = True      # with the episode's action latency L known (obs action_latency;
+    compensate_latency: bool = False     # with the episode's action latency L known (obs action_latency;
                                          # s2r export --latency), each chunk executes from its L-th action,
-                                         # in PPO too (docs/training.md, "Latency compensation")
+                                         # in PPO too. Off: it raised success_once for both imitation policies
+                                         # tried and cut one's success_at_end by 22 points (docs/training.md)
     bc_execute_steps: int = 4            # imitation policy: commit to this many actions of each chunk
     # (as ACT executes chunks: re-planning every step, the first action at the cube stays "open"
     # and the arm stalls; 20 L2 seeds: 0 % success at 1, 55 % at 4, 40 % at 8, 45 % at 16)

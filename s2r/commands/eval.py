@@ -18,9 +18,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--stage", default="best", choices=["best", "bc", "ppo"], help="which policy")
     p.add_argument("--execute", type=int, default=None, help="actions executed per predicted chunk (default: the run's eval.bc_execute_steps "
                    "for the imitation policy, eval.execute_steps for the PPO one)")
-    p.add_argument("--no-latency-compensation", action="store_true",
-                   help="execute each chunk from its first action even when the episode's action latency is "
-                   "told (eval.compensate_latency off); results go under eval/<stage>-nocomp/")
+    p.add_argument("--latency-compensation", choices=["on", "off"], default=None,
+                   help="execute each chunk from the episode's action latency on (on) or from its first action "
+                   "(off); default: the run's eval.compensate_latency. Results of a setting other than the "
+                   "run's go under eval/<stage>-comp/ or eval/<stage>-nocomp/")
     p.add_argument("--no-progress", action="store_true")
     p.set_defaults(func=run)
 
@@ -45,9 +46,9 @@ def run(args: argparse.Namespace) -> int:
     if args.execute is not None:
         cfg.eval.execute_steps = cfg.eval.bc_execute_steps = args.execute
     tag = stage if args.execute is None else f"{stage}-exec{args.execute}"
-    if args.no_latency_compensation:
-        cfg.eval.compensate_latency = False
-        tag += "-nocomp"
+    if args.latency_compensation is not None and (args.latency_compensation == "on") != cfg.eval.compensate_latency:
+        cfg.eval.compensate_latency = args.latency_compensation == "on"
+        tag += "-comp" if cfg.eval.compensate_latency else "-nocomp"
     logger = MetricsLogger(run_dir)
     try:
         stage_eval(cfg, run_dir, stage, logger, not args.no_progress, levels=args.rand,

@@ -27,9 +27,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="the arm's action latency in control steps, measured on the bench: baked into the "
                    "module for a policy that is told it (policy.latency_levels; PPO under actuation "
                    "randomization learns to use it), recorded in policy.json (default 0)")
-    p.add_argument("--no-latency-compensation", action="store_true",
-                   help="return each chunk from its first action even with --latency (default: from the "
-                   "latency's action on, as the run's evaluation executed chunks, eval.compensate_latency)")
+    p.add_argument("--latency-compensation", choices=["on", "off"], default=None,
+                   help="with --latency, return each chunk from the latency's action on (on) or from its first "
+                   "action (off); default: as the run's evaluation executed chunks (eval.compensate_latency)")
     p.add_argument("--formats", default="torchscript,pt2,onnx",
                    help="comma-separated subset of torchscript,pt2,onnx")
     p.set_defaults(func=run)
@@ -41,7 +41,8 @@ def run(args: argparse.Namespace) -> int:
     formats = tuple(f.strip() for f in args.formats.split(",") if f.strip())
     side = export_run(args.run, args.out, args.checkpoint, args.n_execute, formats, stage=args.stage,
                       action_latency=args.latency,
-                      compensate_latency=False if args.no_latency_compensation else None)
+                      compensate_latency=None if args.latency_compensation is None
+                      else args.latency_compensation == "on")
     print(f"wrote {', '.join(a['file'] for a in side['artifacts'].values())} and policy.json "
           f"(robot {side['robot']}, cameras {[c['name'] for c in side['cameras']]}, "
           f"action {side['action']['dim']}-D {side['control_mode']})")
