@@ -37,7 +37,7 @@ def check_latency(policy_cfg: dict[str, Any], action_latency: int, n_execute: in
 
 
 def spec_from_interface(iface: dict[str, Any], policy_cfg: dict[str, Any], n_execute: int,
-                        action_latency: int = 0, compensate_latency: bool = True) -> DeploySpec:
+                        action_latency: int = 0, compensate_latency: bool = False) -> DeploySpec:
     chunk = int(policy_cfg.get("chunk", 1))
     if not 1 <= n_execute <= chunk:
         raise S2RError(f"n_execute must be between 1 and the policy's chunk ({chunk}), got {n_execute}.")
@@ -68,7 +68,7 @@ def sidecar_meta(iface: dict[str, Any], extra: dict[str, Any]) -> dict[str, Any]
 def export_for_env(policy: nn.Module, policy_cfg: dict[str, Any], iface: dict[str, Any], out_dir: str | Path,
                    n_execute: int, formats: tuple[str, ...] = ("torchscript", "pt2", "onnx"),
                    extra_meta: dict[str, Any] | None = None, log: Callable[[str], None] = print,
-                   action_latency: int = 0, compensate_latency: bool = True) -> dict[str, Any]:
+                   action_latency: int = 0, compensate_latency: bool = False) -> dict[str, Any]:
     from s2r.export.bundle import export_policy
     from s2r.language import embed_instructions
 
