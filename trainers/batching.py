@@ -18,13 +18,6 @@ def _as_tensor(x: Any) -> Tensor:
     return torch.from_numpy(np.ascontiguousarray(x)) if isinstance(x, np.ndarray) else torch.as_tensor(x)
 
 
-def _has(obs: Any, key: str) -> bool:
-    try:
-        return key in obs.keys()
-    except AttributeError:
-        return False
-
-
 def camera_names(obs: Any) -> list[str]:
     return list(obs["cameras"].keys())
 
@@ -47,7 +40,7 @@ def obs_to_batch(obs: Any, cameras: list[str], lang: Tensor, *, depth: bool = Fa
         batch["depth"] = stack("depth").float()
     if privileged:
         batch["privileged"] = leaf("privileged").float()
-    if _has(obs, "action_latency"):
+    if "action_latency" in obs.keys():
         batch["action_latency"] = leaf("action_latency").float()
     lang = lang.float()
     batch["lang"] = lang.unsqueeze(0).expand(batch["proprio"].shape[0], -1) if lang.dim() == 1 else lang
