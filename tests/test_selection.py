@@ -107,3 +107,35 @@ def test_select_stage_picks_a_snapshot_as_ppos_result(tmp_path, monkeypatch, sna
         assert "ppo_snapshot" not in sel and sel["chosen"] == "bc" and shipped["batches"] == 1
     assert sel["stages"]["bc"]["success_at_end"] == pytest.approx(0.7)
     assert json.loads((tmp_path / "selection.json").read_text())["chosen"] == sel["chosen"]
+
+
+def test_select_stage_reruns_cached_episodes_only_when_their_execution_mode_changed(tmp_path, monkeypatch):
+    """selection/ keeps each policy's validation episodes with the execution mode they ran in:
+    a resumed selection reuses them, and one whose mode changed (here PPO's latency compensation)
+    runs that policy again, leaving imitation's, whose mode is its own, as it was."""
+    import s2r.trainers.run as run
+    from test_ppo_env import tiny_policy
+
+    cfg = make_config("default", ["eval.select_episodes=4"])
+    assert (cfg.eval.compensate_for("bc"), cfg.eval.compensate_for("ppo")) == (False, True)
+    ck = tmp_path / "checkpoints"
+    ck.mkdir()
+    pol = tiny_policy()
+    for name in ("bc", "ppo"):
+        run.save_policy(ck / f"{name}.pt", pol, "chunk_vla", name)
+    calls = []
+
+    def episodes(cfg, run_dir, policy, name, stage, n, offset, tag, progress):
+        calls.append((stage, cfg.eval.compensate_for(stage)))
+        return _eps([True] * n)
+
+    monkeypatch.setattr(run, "training_level_episodes", episodes)
+    run.stage_select(cfg, tmp_path, progress=False)
+    assert calls == [("bc", False), ("ppo", True)]
+    kept = json.loads((tmp_path / "selection" / "ppo.json").read_text())
+    assert kept["mode"] == {"execute": cfg.eval.execute_steps, "compensate": True}
+    run.stage_select(cfg, tmp_path, progress=False)          # resumed: nothing runs again
+    assert len(calls) == 2
+    cfg.eval.compensate_latency = False
+    run.stage_select(cfg, tmp_path, progress=False)
+    assert calls[2:] == [("ppo", False)]

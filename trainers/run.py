@@ -310,24 +310,35 @@ def training_level_episodes(cfg: TrainConfig, run_dir: Path, policy: torch.nn.Mo
     randomization PPO trains under), without videos: the replay probe and the selection."""
     from s2r.trainers.evaluate import evaluate_policy
 
+    mode = execution_mode(cfg, stage, policy.config.chunk)
     return evaluate_policy(policy, name, tasks=cfg.env.tasks, levels=[ppo_condition(cfg)], episodes=episodes,
                            env=env_kwargs(cfg), seed_offset=seed_offset, workers=cfg.eval.workers,
-                           execute_steps=min(cfg.eval.execute_for(stage), policy.config.chunk),
-                           video_dir=run_dir / "videos", videos=0, video_level=cfg.env.rand, tag=tag,
-                           progress=progress, compensate_latency=cfg.eval.compensate_latency)
+                           execute_steps=mode["execute"], video_dir=run_dir / "videos", videos=0,
+                           video_level=cfg.env.rand, tag=tag, progress=progress,
+                           compensate_latency=mode["compensate"])
+
+
+def execution_mode(cfg: TrainConfig, stage: str, chunk: int) -> dict[str, Any]:
+    """How a ``stage`` checkpoint executes its chunks: actions per chunk and latency compensation."""
+    return {"execute": min(cfg.eval.execute_for(stage), chunk), "compensate": cfg.eval.compensate_for(stage)}
 
 
 def cached_episodes(cfg: TrainConfig, run_dir: Path, cand: str, path: Path, cache: Path, episodes: int,
                     seed_offset: int, tag: str, progress: bool) -> list[dict]:
     """The episodes of checkpoint ``path`` (``cand``: "bc" or a PPO snapshot's name) in PPO's
     condition (``training_level_episodes``), kept in ``cache`` once run: a killed selection or bench
-    resumes with the next policy."""
-    if not cache.is_file():
-        policy, name = load_policy_file(path)
-        results = training_level_episodes(cfg, run_dir, policy, name, "bc" if cand == "bc" else "ppo", episodes,
-                                          seed_offset, tag, progress)
-        write_json_atomic(cache, {"results": results})
-    return json.loads(cache.read_text())["results"]
+    resumes with the next policy. The cache records the execution mode; a run resumed with another
+    (``eval.execute_steps``, ``eval.compensate_latency``, ...) runs the episodes again."""
+    stage = "bc" if cand == "bc" else "ppo"
+    policy, name = load_policy_file(path)
+    mode = execution_mode(cfg, stage, policy.config.chunk)
+    if cache.is_file():
+        kept = json.loads(cache.read_text())
+        if kept.get("mode") == mode and len(kept["results"]) == episodes * len(cfg.env.tasks):
+            return kept["results"]
+    results = training_level_episodes(cfg, run_dir, policy, name, stage, episodes, seed_offset, tag, progress)
+    write_json_atomic(cache, {"mode": mode, "results": results})
+    return results
 
 
 def ppo_snapshots(run_dir: Path) -> dict[str, Path]:
@@ -382,7 +393,7 @@ def stage_eval(cfg: TrainConfig, run_dir: Path, stage: str, logger, progress: bo
     out.mkdir(parents=True, exist_ok=True)
     levels = levels or cfg.eval.levels
     episodes = episodes or cfg.eval.episodes
-    execute = min(cfg.eval.execute_for(stage), policy.config.chunk)
+    mode = execution_mode(cfg, stage, policy.config.chunk)
     skip = set()
     for task in cfg.env.tasks:
         for lv in levels:
@@ -398,10 +409,10 @@ def stage_eval(cfg: TrainConfig, run_dir: Path, stage: str, logger, progress: bo
 
     evaluate_policy(policy, name, tasks=cfg.env.tasks, levels=levels, episodes=episodes,
                     env=env_kwargs(cfg),
-                    seed_offset=cfg.eval.seed_offset, workers=cfg.eval.workers, execute_steps=execute,
+                    seed_offset=cfg.eval.seed_offset, workers=cfg.eval.workers, execute_steps=mode["execute"],
                     video_dir=run_dir / "videos", videos=cfg.eval.videos, video_level=cfg.env.rand,
                     tag=tag, progress=progress, on_level_done=done, skip=skip,
-                    compensate_latency=cfg.eval.compensate_latency)
+                    compensate_latency=mode["compensate"])
     results = []
     for task in cfg.env.tasks:
         for lv in levels:
@@ -454,7 +465,7 @@ def stage_ppo(cfg: TrainConfig, run_dir: Path, logger, progress: bool) -> torch.
     policy = train_ppo(policy, cfg.ppo, env_cfg, tasks, cfg.env.rand, ckpt, privileged_dim=priv,
                        log=lambda s, v: logger.log("ppo", s, v), progress=progress,
                        execute=cfg.eval.execute_for("ppo"), snapshot=snapshot,
-                       compensate_latency=cfg.eval.compensate_latency)
+                       compensate_latency=cfg.eval.compensate_for("ppo"))
     save_policy(run_dir / "checkpoints" / "ppo.pt", policy.eval(), name, "ppo")
     return policy
 

@@ -20,7 +20,8 @@ def register(sub: argparse._SubParsersAction) -> None:
                    "for the imitation policy, eval.execute_steps for the PPO one)")
     p.add_argument("--latency-compensation", choices=["on", "off"], default=None,
                    help="execute each chunk from the episode's action latency on (on) or from its first action "
-                   "(off); default: the run's eval.compensate_latency. Results of a setting other than the "
+                   "(off); default: the run's eval.bc_compensate_latency for the imitation policy, "
+                   "eval.compensate_latency for the PPO one. Results of a setting other than the "
                    "run's go under eval/<stage>-comp/ or eval/<stage>-nocomp/")
     p.add_argument("--no-progress", action="store_true")
     p.set_defaults(func=run)
@@ -46,9 +47,10 @@ def run(args: argparse.Namespace) -> int:
     if args.execute is not None:
         cfg.eval.execute_steps = cfg.eval.bc_execute_steps = args.execute
     tag = stage if args.execute is None else f"{stage}-exec{args.execute}"
-    if args.latency_compensation is not None and (args.latency_compensation == "on") != cfg.eval.compensate_latency:
-        cfg.eval.compensate_latency = args.latency_compensation == "on"
-        tag += "-comp" if cfg.eval.compensate_latency else "-nocomp"
+    comp = args.latency_compensation
+    if comp is not None and (comp == "on") != cfg.eval.compensate_for(stage):
+        cfg.eval.compensate_latency = cfg.eval.bc_compensate_latency = comp == "on"
+        tag += "-comp" if comp == "on" else "-nocomp"
     logger = MetricsLogger(run_dir)
     try:
         stage_eval(cfg, run_dir, stage, logger, not args.no_progress, levels=args.rand,

@@ -29,7 +29,8 @@ def register(sub: argparse._SubParsersAction) -> None:
                    "randomization learns to use it), recorded in policy.json (default 0)")
     p.add_argument("--latency-compensation", choices=["on", "off"], default=None,
                    help="with --latency, return each chunk from the latency's action on (on) or from its first "
-                   "action (off); default: as the run's evaluation executed chunks (eval.compensate_latency)")
+                   "action (off); default: as the run's evaluation executed that stage's chunks "
+                   "(eval.compensate_latency for PPO, eval.bc_compensate_latency for imitation)")
     p.add_argument("--formats", default="torchscript,pt2,onnx",
                    help="comma-separated subset of torchscript,pt2,onnx")
     p.set_defaults(func=run)
