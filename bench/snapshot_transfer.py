@@ -23,7 +23,7 @@ def main(argv: list[str] | None = None) -> int:
     from scipy.stats import spearmanr
 
     from s2r.errors import S2RError
-    from s2r.trainers.evaluate import paired_rows, pooled
+    from s2r.trainers.evaluate import paired_seeds, pooled
     from s2r.trainers.run import cached_episodes, load_run_config, ppo_condition, ppo_snapshots
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -59,8 +59,7 @@ def main(argv: list[str] | None = None) -> int:
         vs = f"{v['success_once']:.1%} / {v['success_at_end']:.1%}" if v else "-"
         cmp = "-"
         if cand != "bc":
-            tagged = [dict(r, stage=s, task="-", level="-") for s, c in (("bc", "bc"), ("ppo", cand)) for r in held[c]]
-            r = paired_rows(tagged, "bc", "ppo", "success_at_end")[0]
+            r = paired_seeds(held["bc"], held[cand], "success_at_end")
             cmp = f"{r['fixed']} / {r['broke']}, p = {r['p']:.2f}"
         mark = " (pick)" if cand == sel.get("ppo_snapshot") else ""
         print(f"| {cand}{mark} | {vs} | {h['success_once']:.1%} / {h['success_at_end']:.1%} | {cmp} |")

@@ -214,30 +214,37 @@ def table_markdown(rows: list[dict[str, Any]]) -> str:
     return "\n".join(lines) + "\n"
 
 
-def paired_rows(results: list[dict[str, Any]], base: str = "bc", new: str = "ppo",
-                metric: str = "success_once") -> list[dict[str, Any]]:
-    """``new`` against ``base`` on the seeds both ran, per (task, level): how many episodes ``new``
-    fixed (base failed, new succeeded) and broke, and the exact two-sided McNemar p-value (a binomial
-    test on the discordant seeds). Why: at 97 % success, 400 seeds differ by a few episodes, and a
-    table of two rates cannot tell a gain from noise."""
+def paired_seeds(base: list[dict[str, Any]], new: list[dict[str, Any]], metric: str = "success_once") -> dict[str, Any]:
+    """Episodes ``new`` against ``base`` on the seeds both ran: their count, each one's rate, how
+    many ``new`` fixed (base failed, new succeeded) and broke, and the exact two-sided McNemar
+    p-value (a binomial test on the discordant seeds)."""
     from scipy.stats import binomtest
 
-    by: dict[tuple[str, str, str], dict[int, bool]] = {}
+    b = {int(r["seed"]): bool(r[metric]) for r in base}
+    n_ = {int(r["seed"]): bool(r[metric]) for r in new}
+    seeds = sorted(set(b) & set(n_))
+    fixed = sum(1 for s in seeds if n_[s] and not b[s])
+    broke = sum(1 for s in seeds if b[s] and not n_[s])
+    return {"seeds": len(seeds), "base": float(np.mean([b[s] for s in seeds])) if seeds else float("nan"),
+            "new": float(np.mean([n_[s] for s in seeds])) if seeds else float("nan"),
+            "fixed": fixed, "broke": broke, "p": float(binomtest(fixed, fixed + broke).pvalue) if fixed + broke else 1.0}
+
+
+def paired_rows(results: list[dict[str, Any]], base: str = "bc", new: str = "ppo",
+                metric: str = "success_once") -> list[dict[str, Any]]:
+    """``new`` against ``base`` (their ``stage`` tags) per (task, level), on the seeds both ran
+    (``paired_seeds``). Why: at 97 % success, 400 seeds differ by a few episodes, and a table of
+    two rates cannot tell a gain from noise."""
+    by: dict[tuple[str, str, str], list[dict[str, Any]]] = {}
     for r in results:
-        by.setdefault((r["stage"], r["task"], r["level"]), {})[int(r["seed"])] = bool(r[metric])
+        by.setdefault((r["stage"], r["task"], r["level"]), []).append(r)
     out = []
-    for (stage, task, level), b in sorted(by.items()):
-        n_ = by.get((new, task, level))
-        if stage != base or n_ is None:
+    for (stage, task, level), eps in sorted(by.items()):
+        if stage != base or (new, task, level) not in by:
             continue
-        seeds = sorted(set(b) & set(n_))
-        fixed = sum(1 for s in seeds if n_[s] and not b[s])
-        broke = sum(1 for s in seeds if b[s] and not n_[s])
-        p = binomtest(fixed, fixed + broke).pvalue if fixed + broke else 1.0
-        out.append({"task": task, "level": level, "metric": metric, "seeds": len(seeds),
-                    base: float(np.mean([b[s] for s in seeds])) if seeds else float("nan"),
-                    new: float(np.mean([n_[s] for s in seeds])) if seeds else float("nan"),
-                    "fixed": fixed, "broke": broke, "p": float(p)})
+        c = paired_seeds(eps, by[(new, task, level)], metric)
+        out.append({"task": task, "level": level, "metric": metric, "seeds": c["seeds"], base: c["base"],
+                    new: c["new"], "fixed": c["fixed"], "broke": c["broke"], "p": c["p"]})
     return out
 
 
