@@ -483,3 +483,39 @@ def test_run_episode_sends_each_chunk_from_the_told_latency_on():
             assert sent == expected, (compensate, sent)
     finally:
         env.close()
+
+
+def test_the_imitation_term_reuses_the_losss_own_forward_pass():
+    """ClipPPOLoss runs the actor once per minibatch; ``ChunkActorMean.recording`` keeps that
+    ``loc_norm`` (with its graph), so the update's imitation term needs no second forward pass.
+    It must be the same tensor a fresh forward gives, with the same gradient."""
+    from tensordict import TensorDict
+    from torchrl.objectives import ClipPPOLoss
+
+    from s2r.trainers.ppo import make_actor, make_critic, policy_obs_keys
+
+    pol = tiny_policy().train()
+    actor, mean = make_actor(pol, -1.0, execute=2)
+    critic = make_critic(25, hidden=16, keys=("proprio",))
+    from test_policy_chunk_vla import make_batch
+
+    b, n = make_batch(6, size=128, chunk=4), 6
+    vals = [b["rgb"][:, 0], b["intrinsic"][:, 0], b["extrinsic"][:, 0], b["rgb"][:, 1], b["intrinsic"][:, 1],
+            b["extrinsic"][:, 1], torch.randn(n, 25), b["lang"], torch.tensor([[0.0], [1.0], [2.0]] * 2)]
+    mb = TensorDict({k: v for k, v in zip(policy_obs_keys(pol), vals)}, batch_size=[n])
+    with torch.no_grad():
+        actor(mb)                                  # action and its log-prob, as collected
+    mb.set("advantage", torch.randn(n, 1))
+    mb.set("value_target", torch.randn(n, 1))
+    loss_mod = ClipPPOLoss(actor, critic, clip_epsilon=0.2, entropy_coeff=0.01)
+    ref = torch.randn(n, 8)
+    with mean.module.recording() as seen:
+        out = loss_mod(mb)
+    assert len(seen) == 1 and seen[0].requires_grad
+    fresh = mean(mb.select(*mean.in_keys))["loc_norm"]
+    assert torch.allclose(seen[0], fresh, atol=1e-6)
+    params = [p for p in pol.head.parameters() if p.requires_grad]
+    g_seen = torch.autograd.grad(((seen[0] - ref) ** 2).mean() + out["loss_objective"], params, retain_graph=True)
+    g_fresh = torch.autograd.grad(((fresh - ref) ** 2).mean() + out["loss_objective"], params)
+    assert all(torch.allclose(a, c, atol=1e-6) for a, c in zip(g_seen, g_fresh))
+    assert mean.module._seen is None               # nothing kept after the block

@@ -21,6 +21,7 @@
 """
 from __future__ import annotations
 
+import contextlib
 import copy
 import functools
 import multiprocessing as mp
@@ -150,6 +151,18 @@ class ChunkActorMean(nn.Module):
         cfg = policy.config
         self.cameras, self.depth = list(cfg.cameras), bool(cfg.use_depth)
         self.log_std = nn.Parameter(torch.full((cfg.action_dim,), float(init_log_std)))
+        self._seen: list[Tensor] | None = None
+
+    @contextlib.contextmanager
+    def recording(self):
+        """Keep every ``loc_norm`` computed inside the block (with its graph), so the PPO update
+        reuses the forward pass ClipPPOLoss made for the imitation term instead of running the
+        actor a second time on the same minibatch."""
+        self._seen = []
+        try:
+            yield self._seen
+        finally:
+            self._seen = None
 
     def _proprio_index(self) -> int:
         return (4 if self.depth else 3) * len(self.cameras)
@@ -180,6 +193,8 @@ class ChunkActorMean(nn.Module):
         loc = self.policy.unnormalize_action(chunk).flatten(1)
         scale = (self.log_std.exp() * self.policy.action_std).repeat(self.execute).expand_as(loc)
         out = [loc_norm, loc, scale]
+        if self._seen is not None:
+            self._seen.append(loc_norm)
         if unbatched:
             return tuple(x[0] for x in out)
         return tuple(x.reshape(*lead, x.shape[-1]) for x in out)
@@ -419,12 +434,15 @@ def _update(data: TensorDict, actor_mean, critic, reference, loss_mod, gae, opt,
                 continue
             if stopped:
                 break
-            out = loss_mod(mb)
+            with actor_mean.module.recording() as seen:
+                out = loss_mod(mb)
             loss = out["loss_critic"]
             if not critic_only:
                 loss = loss + out["loss_objective"] + out.get("loss_entropy", torch.zeros(()))
                 if bc_w > 0:
-                    loc_norm = actor_mean(mb.select(*actor_mean.in_keys))["loc_norm"]
+                    # the loss's own forward pass on this minibatch (one, in row order); else a new one
+                    loc_norm = (seen[0] if len(seen) == 1 and seen[0].shape[0] == mb.numel()
+                                else actor_mean(mb.select(*actor_mean.in_keys))["loc_norm"])
                     bc = ((loc_norm - mb["ref_loc_norm"]) ** 2).mean()
                     loss = loss + bc_w * bc
                     sums["bc_term"] = sums.get("bc_term", 0.0) + float(bc.detach())
