@@ -42,6 +42,12 @@ def setup(tmp_path_factory):
     side = export_run(run, root / "export", n_execute=4, formats=("torchscript",), env=env, log=lambda s: None)
     assert side["robot"] == "panda" and side["task"] == "PickCube" and side["checkpoint"] == "best"
     assert side["joint_names"][0] == "panda_joint1" and side["proprio_layout"][2] == ["tcp_pos", 3]
+    # latency compensation follows the exported stage: off for imitation, on for PPO (eval.compensate_for)
+    assert side["compensate_latency"] is False
+    save_policy(run / "checkpoints" / "ppo.pt", build_policy("chunk_vla", pcfg).eval(), "chunk_vla", "ppo")
+    side_ppo = export_run(run, root / "export_ppo", n_execute=4, formats=("torchscript",), env=env,
+                          stage="ppo", log=lambda s: None)
+    assert side_ppo["compensate_latency"] is True and side_ppo["action_latency"] == 0
     policy = ExportedPolicy(root / "export" / "policy.pt")
     own = record(root / "own", RecordOptions(image_format="png", max_steps=STEPS), policy=policy, env=env, log=lambda s: None)
     ros = record(root / "ros", RecordOptions(image_format="png", max_steps=STEPS, log_format="ros2"), policy=policy,
