@@ -85,3 +85,14 @@ def test_killed_recording_resumes(tmp_path):
     assert len(after) == N_RESUME
     assert seeds_before <= after.seeds() and len(after.seeds()) == N_RESUME
     assert not [p for p in (out / "episodes").iterdir() if p.name.startswith(".tmp")]
+
+
+def test_episodes_are_committed_in_seed_order_whatever_order_workers_finish():
+    """A recording keeps the first successful seeds: episodes finishing early wait for the seeds
+    before them, so the kept set does not depend on which worker was faster."""
+    from s2r.trainers.demos import SeedOrder
+
+    order = SeedOrder(10)
+    assert order.add(12, "c") == [] and order.add(11, "b") == []
+    assert order.add(10, "a") == ["a", "b", "c"] and not order.pending
+    assert order.add(14, "e") == [] and order.add(13, "d") == ["d", "e"]

@@ -171,6 +171,26 @@ def _probe_action_dim(cfg: DemoConfig) -> int:
         env.close()
 
 
+class SeedOrder:
+    """Finished episodes in seed order: workers finish in any order, and a recording that kept
+    whichever success arrived first kept a different last episode each time (two recordings of
+    the default demos differed by 24 frames); committing in seed order keeps the first successful
+    seeds, the same dataset every time."""
+
+    def __init__(self, first_seed: int) -> None:
+        self.next = int(first_seed)
+        self.pending: dict[int, Any] = {}
+
+    def add(self, seed: int, item: Any) -> list[Any]:
+        """Hold ``item`` of ``seed``; return every held item now next in seed order."""
+        self.pending[int(seed)] = item
+        ready = []
+        while self.next in self.pending:
+            ready.append(self.pending.pop(self.next))
+            self.next += 1
+        return ready
+
+
 def record_demos(cfg: DemoConfig, out_dir: str | os.PathLike, progress: bool = True,
                  timings: dict | None = None) -> DemoDataset:
     """Record until ``cfg.n`` episodes are kept (appending to / resuming ``out_dir``).
@@ -217,25 +237,31 @@ def record_demos(cfg: DemoConfig, out_dir: str | os.PathLike, progress: bool = T
             if ds is None:
                 ds = DemoDataset.create(out_dir, dataset_meta(cfg, msg[2]))
         t_ready = time.time()
+        first_seed = next_seed
         for _ in range(2 * n_workers):  # two jobs queued per worker keeps both busy
             jobs.put(next_seed); next_seed += 1; in_flight += 1
+        order = SeedOrder(first_seed)
         while in_flight:
             msg = results.get()
             if msg[0] == "error":
                 raise RuntimeError(f"demo worker {msg[1]} failed:\n{msg[2]}")
             _, _, summary, staged = msg
             in_flight -= 1
-            attempts += 1
-            if staged is not None and kept < cfg.n:
-                ds.commit(Path(staged), EpisodeInfo(task=cfg.task, **summary))
-                kept += 1
-                bar.update(1)
-            elif staged is not None:
-                import shutil
-                shutil.rmtree(staged, ignore_errors=True)
-            failures += not summary["success"]
-            bar.set_postfix(success=f"{(attempts - failures) / attempts:.0%}", eps_s=f"{attempts / (time.time() - t0):.2f}")
-            if kept + in_flight < cfg.n and attempts + in_flight < max_attempts:
+            for summary, staged in order.add(int(summary["seed"]), (summary, staged)):
+                attempts += 1
+                if staged is not None and kept < cfg.n:
+                    ds.commit(Path(staged), EpisodeInfo(task=cfg.task, **summary))
+                    kept += 1
+                    bar.update(1)
+                elif staged is not None:
+                    import shutil
+                    shutil.rmtree(staged, ignore_errors=True)
+                failures += not summary["success"]
+            if attempts:
+                bar.set_postfix(success=f"{(attempts - failures) / attempts:.0%}",
+                                eps_s=f"{attempts / (time.time() - t0):.2f}")
+            waiting = in_flight + len(order.pending)
+            if kept + waiting < cfg.n and attempts + waiting < max_attempts:
                 jobs.put(next_seed); next_seed += 1; in_flight += 1
         if timings is not None:
             timings.update(ready_s=t_ready - t0, record_s=time.time() - t_ready)
