@@ -101,7 +101,8 @@ def export_run(run_dir: str | Path, out_dir: str | Path | None = None, checkpoin
     """Export a run's policy; the interface (calibration, bounds, joints) comes from one reset of
     the run's env (``env`` may be passed in to reuse one). ``action_latency``: the arm's, in
     control steps, baked in for a policy that is told it; ``compensate_latency`` (default: the run's
-    ``eval.compensate_latency``, or ``eval.bc_compensate_latency`` for an imitation checkpoint) returns each chunk from that action on, as the run evaluated it."""
+    ``eval.compensate_latency``, or ``eval.bc_compensate_latency`` for an imitation checkpoint)
+    returns each chunk from that action on, as the run evaluated it."""
     from s2r.config import to_dict
     from s2r.export.record import interface
 
