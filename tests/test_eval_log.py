@@ -42,8 +42,11 @@ def setup(tmp_path_factory):
     side = export_run(run, root / "export", n_execute=4, formats=("torchscript",), env=env, log=lambda s: None)
     assert side["robot"] == "panda" and side["task"] == "PickCube" and side["checkpoint"] == "best"
     assert side["joint_names"][0] == "panda_joint1" and side["proprio_layout"][2] == ["tcp_pos", 3]
-    # latency compensation follows the exported stage: off for imitation, on for PPO (eval.compensate_for)
+    # latency compensation follows the exported stage's setting (eval.compensate_for): here imitation
+    # off, PPO on
     assert side["compensate_latency"] is False
+    cfg.eval.compensate_latency = True
+    save(cfg, run / "config.yaml")
     save_policy(run / "checkpoints" / "ppo.pt", build_policy("chunk_vla", pcfg).eval(), "chunk_vla", "ppo")
     side_ppo = export_run(run, root / "export_ppo", n_execute=4, formats=("torchscript",), env=env,
                           stage="ppo", log=lambda s: None)

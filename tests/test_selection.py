@@ -116,7 +116,7 @@ def test_select_stage_reruns_cached_episodes_only_when_their_execution_mode_chan
     import s2r.trainers.run as run
     from test_ppo_env import tiny_policy
 
-    cfg = make_config("default", ["eval.select_episodes=4"])
+    cfg = make_config("default", ["eval.select_episodes=4", "eval.compensate_latency=true"])
     assert (cfg.eval.compensate_for("bc"), cfg.eval.compensate_for("ppo")) == (False, True)
     ck = tmp_path / "checkpoints"
     ck.mkdir()

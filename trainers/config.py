@@ -136,13 +136,13 @@ class EvalSection:
     workers: int = 2
     execute_steps: int = 4               # PPO policy: actions executed per chunk, in PPO training too (each
                                          # PPO decision is that many chunk actions; 1 = re-plan every step)
-    compensate_latency: bool = True      # PPO policy: with the episode's action latency L known (obs
+    compensate_latency: bool = False     # PPO policy: with the episode's action latency L known (obs
                                          # action_latency; s2r export --latency), each chunk executes from
-                                         # its L-th action, in PPO training too. PPO learned to hold the
-                                         # cube under a 2-step latency this way, and tied imitation without it
+                                         # its L-th action, in PPO training too. Off: it raised success_once
+                                         # but, from 2 of 3 imitation checkpoints, lowered success_at_end
+                                         # below imitation's (docs/training.md, "told and compensated")
     bc_compensate_latency: bool = False  # imitation policy: the same; off, as the demos have no latency and
                                          # it cut one imitation policy's success_at_end by 22 points
-                                         # (docs/training.md, "The latency told and compensated")
     bc_execute_steps: int = 4            # imitation policy: commit to this many actions of each chunk
     # (as ACT executes chunks: re-planning every step, the first action at the cube stays "open"
     # and the arm stalls; 20 L2 seeds: 0 % success at 1, 55 % at 4, 40 % at 8, 45 % at 16)
