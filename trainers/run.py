@@ -318,9 +318,11 @@ def training_level_episodes(cfg: TrainConfig, run_dir: Path, policy: torch.nn.Mo
                            compensate_latency=mode["compensate"])
 
 
-def execution_mode(cfg: TrainConfig, stage: str, chunk: int) -> dict[str, Any]:
-    """How a ``stage`` checkpoint executes its chunks: actions per chunk and latency compensation."""
-    return {"execute": min(cfg.eval.execute_for(stage), chunk), "compensate": cfg.eval.compensate_for(stage)}
+def execution_mode(cfg: TrainConfig, stage: str, chunk: int | None = None) -> dict[str, Any]:
+    """How a ``stage`` checkpoint executes its chunks: actions per chunk (at most the policy's
+    ``chunk``, when given) and latency compensation."""
+    execute = cfg.eval.execute_for(stage)
+    return {"execute": execute if chunk is None else min(execute, chunk), "compensate": cfg.eval.compensate_for(stage)}
 
 
 def cached_episodes(cfg: TrainConfig, run_dir: Path, cand: str, path: Path, cache: Path, episodes: int,
@@ -330,12 +332,12 @@ def cached_episodes(cfg: TrainConfig, run_dir: Path, cand: str, path: Path, cach
     resumes with the next policy. The cache records the execution mode; a run resumed with another
     (``eval.execute_steps``, ``eval.compensate_latency``, ...) runs the episodes again."""
     stage = "bc" if cand == "bc" else "ppo"
-    policy, name = load_policy_file(path)
-    mode = execution_mode(cfg, stage, policy.config.chunk)
+    mode = execution_mode(cfg, stage)  # the settings; the checkpoint is loaded only to run it
     if cache.is_file():
         kept = json.loads(cache.read_text())
         if kept.get("mode") == mode and len(kept["results"]) == episodes * len(cfg.env.tasks):
             return kept["results"]
+    policy, name = load_policy_file(path)
     results = training_level_episodes(cfg, run_dir, policy, name, stage, episodes, seed_offset, tag, progress)
     write_json_atomic(cache, {"mode": mode, "results": results})
     return results
