@@ -51,6 +51,16 @@ def TransferDrawReader():
                         lambda info: torch.from_numpy(transfer_vector(info.get("rand", {}))))
 
 
+def EpisodeSeedReader():
+    """The episode's seed (``info["rand"]["seed"]``) under ``episode_seed``: PPO groups the
+    episodes that replay one seed (``ppo.group_size``)."""
+    import torch
+    from torchrl.data import Unbounded
+
+    return _info_reader("episode_seed", Unbounded(shape=(), dtype=torch.int64),
+                        lambda info: torch.tensor(int(info.get("rand", {}).get("seed", -1))))
+
+
 class _HideNumEnvs(gym.Wrapper):
     @property
     def unwrapped(self) -> gym.Env:  # what GymWrapper inspects for num_envs
@@ -61,11 +71,12 @@ def make_torchrl_env(task: str, robot: str = "panda", cameras: str = "stereo", r
                      image_size: tuple[int, int] = (128, 128), control_mode: str = "pd_ee_delta_pos",
                      seed: int | None = None, transfer: Any = None, step_count: bool = True,
                      execute_steps: int = 1, seed_pool: list[int] | None = None, replay_prob: float = 0.0,
-                     transfer_draw: bool = False, **kw: Any):
+                     transfer_draw: bool = False, seed_repeat: int = 1, **kw: Any):
     """A TorchRL env passing ``check_env_specs``; ``success`` (bool) is in every step output.
     ``execute_steps`` > 1: each step executes that many actions (``ExecuteChunk``), the action
     being their concatenation. ``seed_pool``: unseeded resets replay one of these episode seeds
-    with probability ``replay_prob`` (``SeedReplay``). ``transfer_draw``: every output also holds
+    with probability ``replay_prob`` (``SeedReplay``); ``seed_repeat`` > 1: each episode seed is
+    played that many times in a row and every output holds it under ``episode_seed``. ``transfer_draw``: every output also holds
     the episode's transfer draw (``TransferDrawReader``), for a privileged critic."""
     from torchrl.envs import GymWrapper, RewardSum, StepCounter, TransformedEnv
 
@@ -74,14 +85,16 @@ def make_torchrl_env(task: str, robot: str = "panda", cameras: str = "stereo", r
 
     genv = make_env(task, robot, cameras, rand, image_size=image_size, control_mode=control_mode,
                     seed=None, transfer=transfer, **kw)
-    if seed_pool:
-        genv = SeedReplay(genv, seed_pool, replay_prob)
+    if seed_pool or seed_repeat > 1:
+        genv = SeedReplay(genv, seed_pool or [], replay_prob, seed_repeat)
     if execute_steps > 1:
         genv = ExecuteChunk(genv, execute_steps)
     env = GymWrapper(_HideNumEnvs(genv), device="cpu")
     env.set_info_dict_reader(SuccessReader())
     if transfer_draw:
         env.set_info_dict_reader(TransferDrawReader())
+    if seed_repeat > 1:
+        env.set_info_dict_reader(EpisodeSeedReader())
     if seed is not None:
         env.set_seed(seed)
     tenv = TransformedEnv(env, RewardSum())

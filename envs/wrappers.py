@@ -71,28 +71,49 @@ class ExecuteChunk(gym.Wrapper):
 
 
 class SeedReplay(gym.Wrapper):
-    """Each unseeded reset replays a seed of ``pool`` with probability ``prob`` and otherwise draws
-    a fresh episode seed, both from this wrapper's own generator (a seeded reset reseeds it and
-    uses that seed). PPO collects from the seeds its imitation policy failed on as well as new ones:
-    a 97 % policy meets its failure states in ~3 of 100 fresh episodes, too few to learn from.
+    """Chooses every unseeded reset's episode seed from this wrapper's own generator: a seed of
+    ``pool`` with probability ``prob``, otherwise a fresh one; each chosen seed is played
+    ``repeat`` times in a row. A seeded reset plays that seed once and reseeds the generator
+    (TorchRL's ``set_seed`` resets with the seed, and the collector then resets again, so the
+    groups that follow stay whole).
+
+    * ``pool``: PPO collects from the seeds its imitation policy failed on as well as new ones: a
+      97 % policy meets its failure states in ~3 of 100 fresh episodes, too few to learn from.
+    * ``repeat``: episodes of one seed share the scene, the transfer draw and its per-step noise
+      (all drawn from the seed), so they differ only by the policy's exploration noise and PPO
+      can compare them (``ppo.group_size``, ``trainers.ppo.group_centered``).
+
     Every reset passes an explicit seed because ManiSkill reseeds its own stream from any seed
     given, so leaving the fresh ones to it would repeat the episodes that follow a replay."""
 
-    def __init__(self, env: gym.Env, pool: list[int], prob: float) -> None:
+    def __init__(self, env: gym.Env, pool: list[int], prob: float, repeat: int = 1) -> None:
         super().__init__(env)
         if not 0.0 <= float(prob) <= 1.0:
             raise ValueError(f"SeedReplay prob must lie in [0, 1], got {prob}")
+        if int(repeat) < 1:
+            raise ValueError(f"SeedReplay repeat must be >= 1, got {repeat}")
         self.pool = [int(s) for s in pool]
         self.prob = float(prob)
+        self.repeat = int(repeat)
         self._rng = np.random.default_rng()
+        self._seed: int | None = None
+        self._played = 0
+
+    def _next_seed(self) -> int:
+        if self._seed is not None and self._played < self.repeat:
+            return self._seed
+        if self.pool and self._rng.random() < self.prob:
+            return int(self._rng.choice(self.pool))
+        return int(self._rng.integers(2**31))
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         if seed is not None:
             self._rng = np.random.default_rng(seed)
-        elif self.pool and self._rng.random() < self.prob:
-            seed = int(self._rng.choice(self.pool))
+            self._seed, self._played = seed, self.repeat
         else:
-            seed = int(self._rng.integers(2**31))
+            seed = self._next_seed()
+            self._played = self._played + 1 if seed == self._seed and self._played < self.repeat else 1
+            self._seed = seed
         return self.env.reset(seed=seed, options=options)
 
 

@@ -73,6 +73,10 @@ class PPOSection:
                                          # PPO then replays the seeds it failed on (0 = off)
     replay_prob: float = 0.5             # share of PPO episodes that replay a failed seed
     replay_seed_offset: int = 2_000_000  # probe seeds: offset + i (disjoint from demo and eval seeds)
+    group_size: int = 1                  # > 1: each worker plays every episode seed this many times in a row and
+                                         # each decision's advantage is centred on the same decision of the
+                                         # seed's other episodes (same scene, draw and noise: they differ only
+                                         # by the exploration noise); 1 = plain GAE advantages
     reward: str = "sparse"               # what PPO maximises: 1 per step in success (the evaluated metric), or
                                          # "normalized_dense" (ManiSkill's shaped reward / 5: PPO traded success
                                          # for speed with it, 97.6 -> 95.2 % at L2; docs/training.md)
@@ -217,6 +221,25 @@ def _check_seed_ranges(cfg: TrainConfig) -> None:
                                "must use disjoint seeds; move one offset.")
 
 
+def _check_groups(cfg) -> None:
+    """A seed's episodes must fall in one batch of one worker for ``ppo.group_size`` to compare them."""
+    g = cfg.ppo.group_size
+    if g < 1:
+        raise S2RError(f"ppo.group_size must be >= 1 (1 = off), got {g}.")
+    if g == 1 or not cfg.ppo.enabled:
+        return
+    from s2r.envs import TASKS
+
+    steps = max(TASKS.get(t).EPISODE_STEPS for t in cfg.env.tasks)
+    unit = cfg.ppo.workers * g * steps
+    if cfg.ppo.frames_per_batch % unit or not cfg.ppo.through_success:
+        raise S2RError(f"ppo.group_size={g} needs episodes that run to the time limit (ppo.through_success=true) "
+                       f"and ppo.frames_per_batch a multiple of workers x group_size x episode steps "
+                       f"({cfg.ppo.workers} x {g} x {steps} = {unit}), so that every seed's {g} episodes fall in "
+                       f"one batch of one worker; got frames_per_batch={cfg.ppo.frames_per_batch}, "
+                       f"through_success={cfg.ppo.through_success}.")
+
+
 def validate(cfg: TrainConfig) -> None:
     if not cfg.env.tasks:
         raise S2RError("No task given: pass --env TASK (e.g. --env PickCube).")
@@ -245,6 +268,7 @@ def validate(cfg: TrainConfig) -> None:
     if cfg.ppo.snapshot_every < 0:
         raise S2RError(f"ppo.snapshot_every counts PPO batches between policy snapshots and must be >= 0 "
                        f"(0 = keep only the last batch's policy), got {cfg.ppo.snapshot_every}.")
+    _check_groups(cfg)
     if cfg.ppo.frames_per_batch % cfg.ppo.minibatch:
         raise S2RError("ppo.frames_per_batch must be a multiple of ppo.minibatch.")
     for name in ("execute_steps", "bc_execute_steps"):

@@ -90,7 +90,8 @@ def make_ppo_env(task: str, env_kwargs: dict[str, Any], rand: str, lang_table: T
     critic). ``through_success``: episodes run to the time limit, so holding the goal is rewarded.
     ``env_kwargs["transfer"]``: transfer randomization groups (``parse_transfer``) for collection;
     ``env_kwargs["seed_pool"]`` / ``["replay_prob"]``: episode seeds to replay (``SeedReplay``);
-    ``env_kwargs["reward_mode"]``: the reward PPO maximises (ManiSkill's reward modes).
+    ``env_kwargs["reward_mode"]``: the reward PPO maximises (ManiSkill's reward modes);
+    ``env_kwargs["seed_repeat"]``: each episode seed is played that many times (``ppo.group_size``).
     ``transfer_draw``: outputs carry the episode's transfer draw for the critic; ``time_left``: the
     share of the episode still to come (``TimeLeft``); ``reward_scale``: rewards times this
     (``RewardScaling``), so the critic's targets are O(1)."""
@@ -106,7 +107,8 @@ def make_ppo_env(task: str, env_kwargs: dict[str, Any], rand: str, lang_table: T
                            control_mode=env_kwargs["control_mode"], transfer=env_kwargs.get("transfer"),
                            terminate_on_success=not through_success, execute_steps=execute,
                            seed_pool=env_kwargs.get("seed_pool"), replay_prob=env_kwargs.get("replay_prob", 0.0),
-                           reward_mode=env_kwargs.get("reward_mode", PPOSection.reward), transfer_draw=transfer_draw)
+                           reward_mode=env_kwargs.get("reward_mode", PPOSection.reward), transfer_draw=transfer_draw,
+                           seed_repeat=int(env_kwargs.get("seed_repeat", 1)))
     env = env.append_transform(UnaryTransform(in_keys=["instruction_id"], out_keys=["lang"],
                                               fn=LangLookup(lang_table)))
     if time_left:
@@ -253,6 +255,26 @@ def adapt_lr(lr: float, kl: float, cfg) -> float:
     return float(min(max(lr, cfg.lr_min), cfg.lr_max))
 
 
+def group_centered(adv: Tensor, seed: Tensor, step: Tensor) -> tuple[Tensor, float]:
+    """Each decision's advantage minus the mean advantage of the same decision (``step``) in the
+    other episodes of its seed (leave-one-out), for rows whose seed has other episodes in the
+    batch; other rows keep theirs. Returns the advantages and the share of rows centred.
+
+    Why: episodes of one seed share the scene, the transfer draw and the per-step noise, so they
+    differ only by the exploration noise. The other episodes' advantages do not depend on this
+    episode's action, so subtracting them keeps the policy gradient unbiased while removing what
+    the seed decides (a 2-step latency halves success) and the critic did not predict (its
+    explained variance stayed ~0.01): what is left is the effect of the action."""
+    shape = adv.shape
+    a, key = adv.reshape(-1).double(), seed.reshape(-1).long() * 100_003 + step.reshape(-1).long()
+    _, idx = torch.unique(key, return_inverse=True)
+    n = torch.zeros(int(idx.max()) + 1, dtype=torch.float64).index_add_(0, idx, torch.ones_like(a))[idx]
+    total = torch.zeros_like(n[: int(idx.max()) + 1]).index_add_(0, idx, a)[idx]
+    peers = n > 1
+    out = torch.where(peers, a - (total - a) / (n - 1).clamp_min(1), a)
+    return out.to(adv.dtype).reshape(shape), float(peers.double().mean())
+
+
 def bc_weight(cfg, frames: int) -> float:
     if cfg.bc_decay_frames <= 0:
         return cfg.bc_coef
@@ -318,7 +340,8 @@ def train_ppo(policy: nn.Module, cfg, env_cfg: dict[str, Any], tasks: list[str],
         return policy
 
     tables = {t: instruction_table(t) for t in tasks}
-    env_cfg = dict(env_cfg, reward_mode=cfg.reward)  # the reward PPO maximises is a PPO setting
+    # the reward PPO maximises and the seed repeats are PPO settings
+    env_cfg = dict(env_cfg, reward_mode=cfg.reward, seed_repeat=cfg.group_size)
     env_fns = [functools.partial(make_ppo_env, tasks[i % len(tasks)], env_cfg, rand, tables[tasks[i % len(tasks)]],
                                  cfg.through_success, privileged_dim, k, "transfer_draw" in ckeys,
                                  "time_left" in ckeys, cfg.reward_scale)
@@ -415,6 +438,10 @@ def _update(data: TensorDict, actor_mean, critic, reference, loss_mod, gae, opt,
     data.set(("next", "terminated"), ends.clone())
     with torch.no_grad():
         gae(data)
+        grouped = float("nan")
+        if "episode_seed" in data.keys():
+            adv, grouped = group_centered(data.get("advantage"), data.get("episode_seed"), data.get("step_count"))
+            data.set("advantage", adv)  # value_target (GAE's) is unchanged: the critic fits returns
         flat = data.reshape(-1)
         keys = actor_mean.in_keys  # the imitation policy's actions, executed as the actor's are
         ref_mod = ChunkActorMean(reference, 0.0, execute, actor_mean.module.compensate)
@@ -470,7 +497,7 @@ def _update(data: TensorDict, actor_mean, critic, reference, loss_mod, gae, opt,
                  episodes_done=float(done.sum()), bc_weight=bc_w, update_s=time.time() - t0,
                  log_std=float(actor_mean.module.log_std.detach().mean()),
                  critic_only=float(critic_only), kl_stop=stopped, minibatches=float(n_mb),
-                 critic_minibatches=float(n_mb + n_critic), kl_last=kl_last)
+                 critic_minibatches=float(n_mb + n_critic), kl_last=kl_last, grouped_frac=grouped)
     return stats
 
 
