@@ -294,6 +294,88 @@ def test_seed_replay_mixes_failed_seeds_with_fresh_ones_reproducibly():
         SeedReplay(Recorder(), pool=[1], prob=2.0)
 
 
+def test_seed_replay_plays_each_seed_repeat_times_after_a_seeded_reset():
+    import gymnasium as gym
+
+    from s2r.envs.wrappers import SeedReplay
+
+    class Recorder(gym.Env):
+        observation_space = gym.spaces.Box(-1, 1, (1,))
+        action_space = gym.spaces.Box(-1, 1, (1,))
+
+        def __init__(self):
+            self.seeds = []
+
+        def reset(self, *, seed=None, options=None):
+            self.seeds.append(seed)
+            return np.zeros(1, np.float32), {}
+
+    env = SeedReplay(Recorder(), pool=[], prob=0.0, repeat=3)
+    env.reset(seed=7)  # TorchRL's set_seed: played once, then whole groups of 3
+    for _ in range(9):
+        env.reset()
+    seeds = env.unwrapped.seeds
+    assert seeds[0] == 7
+    groups = [seeds[1:4], seeds[4:7], seeds[7:10]]
+    assert all(len(set(g)) == 1 for g in groups) and len({g[0] for g in groups}) == 3
+    with pytest.raises(ValueError, match="repeat"):
+        SeedReplay(Recorder(), pool=[], prob=0.0, repeat=0)
+
+
+def test_group_centered_subtracts_the_other_episodes_of_the_seed_at_the_same_decision():
+    from s2r.trainers.ppo import group_centered
+
+    adv = torch.tensor([1.0, 3.0, 5.0, 4.0, 6.0, 2.0])
+    seed = torch.tensor([7, 7, 7, 7, 7, 9])
+    step = torch.tensor([0, 0, 0, 1, 1, 0])
+    out, frac = group_centered(adv, seed, step)
+    # (seed 7, decision 0): each minus the mean of the other two; decision 1: of the other one;
+    # seed 9 has no other episode in the batch and keeps its advantage
+    assert torch.allclose(out, torch.tensor([-3.0, 0.0, 3.0, -2.0, 2.0, 2.0]))
+    assert frac == pytest.approx(5 / 6)
+    # a shift shared by the seed's episodes (what the seed decides) cancels
+    assert torch.allclose(group_centered(adv + 10 * (seed == 7), seed, step)[0][:5], out[:5])
+
+
+def test_torchrl_env_repeats_seeds_with_the_same_transfer_noise():
+    """Episodes of one seed under actuation randomization follow the same states for the same
+    actions (scene, latency and per-step noise all come from the seed) and report the seed."""
+    from s2r.envs.torchrl_env import make_torchrl_env
+
+    env = make_torchrl_env("PickCube", "panda", "front", "L2", image_size=(32, 32), transfer="actuation",
+                           seed_repeat=2, terminate_on_success=False)
+    torch.manual_seed(0)
+    actions = torch.rand(6, 4) * 2 - 1
+
+    def play() -> tuple[int, torch.Tensor]:
+        td, states = env.reset(), []
+        for a in actions:
+            td["action"] = a
+            td = env.step(td)["next"]
+            states.append(td["privileged"].clone())
+        return int(td["episode_seed"]), torch.stack(states)
+
+    try:
+        env.set_seed(3)
+        (s1, a), (s2, b), (s3, c) = play(), play(), play()
+    finally:
+        env.close()
+    assert s1 == s2 != s3 and torch.equal(a, b) and not torch.equal(a, c)
+
+
+def test_ppo_groups_the_episodes_of_each_seed_in_a_batch(tmp_path):
+    """ppo.group_size=2: each worker's batch holds whole groups (the seeded reset of set_seed does not
+    split one), so every decision's advantage is centred."""
+    from s2r.trainers.ppo import train_ppo
+
+    pol = tiny_policy()
+    logged = []
+    cfg = smoke_ppo(total_frames=400, frames_per_batch=400, minibatch=200, critic_warmup_batches=0, group_size=2)
+    train_ppo(pol, cfg, dict(ENV, transfer="actuation"), ["PickCube"], "L0", tmp_path / "ppo_last.pt",
+              privileged_dim=20, progress=False, log=lambda f, v: logged.append(v), execute=4)
+    assert len(logged) == 1 and logged[0]["grouped_frac"] == 1.0 and logged[0]["episodes_done"] == 4
+
+
 def test_torchrl_env_with_a_seed_pool_replays_its_episodes():
     from s2r.envs.torchrl_env import make_torchrl_env
 
