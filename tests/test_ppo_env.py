@@ -337,6 +337,20 @@ def test_group_centered_subtracts_the_other_episodes_of_the_seed_at_the_same_dec
     assert torch.allclose(group_centered(adv + 10 * (seed == 7), seed, step)[0][:5], out[:5])
 
 
+def test_final_reward_is_one_at_the_last_step_of_an_episode_that_ends_in_success():
+    from tensordict import TensorDict
+
+    from s2r.trainers.ppo import final_reward
+
+    success = torch.tensor([[False, True, True, True, False, True]])
+    done = torch.tensor([[False, False, True, False, False, True]]).unsqueeze(-1)
+    data = TensorDict({"next": {"success": success, "done": done, "reward": torch.ones(1, 6, 1)}}, [1, 6])
+    # the first episode ends in success, the second ends in success too; success mid-episode scores 0
+    assert final_reward(data).reshape(-1).tolist() == [0, 0, 1, 0, 0, 1]
+    data["next", "success"] = torch.tensor([[False, True, False, True, True, False]])
+    assert final_reward(data).reshape(-1).tolist() == [0, 0, 0, 0, 0, 0]
+
+
 def test_torchrl_env_repeats_seeds_with_the_same_transfer_noise():
     """Episodes of one seed under actuation randomization follow the same states for the same
     actions (scene, latency and per-step noise all come from the seed) and report the seed."""

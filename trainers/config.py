@@ -80,6 +80,8 @@ class PPOSection:
     reward: str = "sparse"               # what PPO maximises: 1 per step in success (the evaluated metric), or
                                          # "normalized_dense" (ManiSkill's shaped reward / 5: PPO traded success
                                          # for speed with it, 97.6 -> 95.2 % at L2; docs/training.md)
+                                         # "final": 1 at an episode's last step if it ends in success (no speed
+                                         # term: every succeeding episode of a seed group scores the same)
     through_success: bool = True         # episodes run to the time limit: holding success is rewarded
     frames_per_batch: int = 4000         # 40 episodes per update: advantages normalised over 4 episodes made
                                          # PPO a random walk (docs/training.md, "Larger PPO batches"); 12000
@@ -185,7 +187,7 @@ QUICK = [
     "eval.episodes=4", "eval.videos=1", "eval.select_episodes=4",
 ]
 PRESETS = {"default": [], "quick": QUICK}
-PPO_REWARDS = ("normalized_dense", "sparse")
+PPO_REWARDS = ("normalized_dense", "sparse", "final")
 
 
 def make_config(preset: str = "default", overrides: list[str] | None = None, **env: Any) -> TrainConfig:
@@ -252,7 +254,8 @@ def validate(cfg: TrainConfig) -> None:
     if cfg.ppo.reward not in PPO_REWARDS:
         raise S2RError(f"ppo.reward: unknown reward {cfg.ppo.reward!r}; accepted: {', '.join(PPO_REWARDS)} "
                        "(normalized_dense: ManiSkill's shaped reward divided by its maximum; sparse: 1 per step "
-                       "in success, -1 per step in a failure state).")
+                       "in success, -1 per step in a failure state; final: 1 at an episode's last step if it ends in success, "
+                       "which is success_at_end).")
     for lv in cfg.eval.levels:
         split_condition(lv)
     if not 0.0 <= cfg.ppo.replay_prob <= 1.0 or cfg.ppo.replay_probe < 0:

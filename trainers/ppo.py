@@ -107,7 +107,7 @@ def make_ppo_env(task: str, env_kwargs: dict[str, Any], rand: str, lang_table: T
                            control_mode=env_kwargs["control_mode"], transfer=env_kwargs.get("transfer"),
                            terminate_on_success=not through_success, execute_steps=execute,
                            seed_pool=env_kwargs.get("seed_pool"), replay_prob=env_kwargs.get("replay_prob", 0.0),
-                           reward_mode=env_kwargs.get("reward_mode", PPOSection.reward), transfer_draw=transfer_draw,
+                           reward_mode=env_reward_mode(env_kwargs.get("reward_mode", PPOSection.reward)), transfer_draw=transfer_draw,
                            seed_repeat=int(env_kwargs.get("seed_repeat", 1)))
     env = env.append_transform(UnaryTransform(in_keys=["instruction_id"], out_keys=["lang"],
                                               fn=LangLookup(lang_table)))
@@ -253,6 +253,18 @@ def adapt_lr(lr: float, kl: float, cfg) -> float:
     elif kl < 0.5 * cfg.target_kl:
         lr *= 1.5
     return float(min(max(lr, cfg.lr_min), cfg.lr_max))
+
+
+def env_reward_mode(reward: str) -> str:
+    """The workers' ManiSkill reward mode for ``ppo.reward``: ``final`` is computed in the update
+    from the collected success flags (``final_reward``), so its envs run the sparse one."""
+    return "sparse" if reward == "final" else reward
+
+
+def final_reward(data: TensorDict) -> Tensor:
+    """1 at each episode's last step if it ends in success (success_at_end), else 0."""
+    nxt = data.get("next")
+    return (nxt.get("success").reshape(nxt.get("done").shape) & nxt.get("done")).to(nxt.get("reward").dtype)
 
 
 def group_centered(adv: Tensor, seed: Tensor, step: Tensor) -> tuple[Tensor, float]:
@@ -429,6 +441,8 @@ def _update(data: TensorDict, actor_mean, critic, reference, loss_mod, gae, opt,
     (nothing to bootstrap: the value there is 0); otherwise every end is bootstrapped through."""
     t0 = time.time()
     data = data.clone()
+    if cfg.reward == "final":
+        data.set(("next", "reward"), final_reward(data).reshape(data.get(("next", "reward")).shape))
     success = data.get(("next", "success")).float().reshape(-1)
     done = data.get(("next", "done")).reshape(-1)
     reward = data.get(("next", "reward")).reshape(-1)
