@@ -79,7 +79,7 @@ class PPOSection:
                                          # by the exploration noise); 1 = plain GAE advantages
     reward: str = "sparse"               # what PPO maximises: 1 per step in success (the evaluated metric), or
                                          # "normalized_dense" (ManiSkill's shaped reward / 5: PPO traded success
-                                         # for speed with it, 97.6 -> 95.2 % at L2; docs/training.md)
+                                         # for speed with it, 97.6 -> 95.2 % at L2; docs/training.md), or
                                          # "final": 1 at an episode's last step if it ends in success (no speed
                                          # term: every succeeding episode of a seed group scores the same)
     through_success: bool = True         # episodes run to the time limit: holding success is rewarded
