@@ -173,7 +173,7 @@ def test_ppo_smoke_collects_updates_and_checkpoints(tmp_path):
     assert "bc_term" in second and 0 < second["bc_weight"] <= 1
     # the critic-only batch leaves the actor's lr; the actor's batch moved KL far below the target
     assert first["lr_actor"] == pytest.approx(cfg.lr) and second["lr_actor"] == pytest.approx(1.5 * cfg.lr)
-    # the workers collect ppo.reward (sparse by default): 0 without a success, where the shaped
+    # the workers collect ppo.reward (final by default): 0 without a success, where the shaped
     # reward's reach term is positive on every step
     assert first["reward_mean"] == 0.0 and second["reward_mean"] == 0.0
     ck = load_torch(ckpt)

@@ -56,12 +56,7 @@ def test_bad_overrides_are_user_errors():
     with pytest.raises(S2RError, match="ppo.snapshot_every counts PPO batches .* got -1"):
         make_config("default", ["ppo.snapshot_every=-1"])
     assert make_config("default", ["ppo.snapshot_every=0"]).ppo.snapshot_every == 0
-    # seed groups: every seed's episodes in one batch of one worker (2 workers x 4 x 100 steps = 800)
-    assert make_config("default", ["ppo.group_size=4"]).ppo.group_size == 4
-    with pytest.raises(S2RError, match=r"ppo.group_size=3 needs .* \(2 x 3 x 100 = 600\)"):
-        make_config("default", ["ppo.group_size=3"])
-    with pytest.raises(S2RError, match="ppo.group_size=4 needs .*through_success=False"):
-        make_config("default", ["ppo.group_size=4", "ppo.through_success=false"])
+    assert make_config("default").ppo.group_size == 4 and make_config("quick").ppo.group_size == 1
     with pytest.raises(S2RError, match="ppo.group_size must be >= 1"):
         make_config("default", ["ppo.group_size=0"])
 

@@ -73,15 +73,19 @@ class PPOSection:
                                          # PPO then replays the seeds it failed on (0 = off)
     replay_prob: float = 0.5             # share of PPO episodes that replay a failed seed
     replay_seed_offset: int = 2_000_000  # probe seeds: offset + i (disjoint from demo and eval seeds)
-    group_size: int = 1                  # > 1: each worker plays every episode seed this many times in a row and
+    group_size: int = 4                  # > 1: each worker plays every episode seed this many times in a row and
                                          # each decision's advantage is centred on the same decision of the
                                          # seed's other episodes (same scene, draw and noise: they differ only
-                                         # by the exploration noise); 1 = plain GAE advantages
-    reward: str = "sparse"               # what PPO maximises: 1 per step in success (the evaluated metric), or
+                                         # by the exploration noise); 1 = plain GAE advantages. Whole groups per
+                                         # batch need frames_per_batch / workers to be a multiple of group_size x
+                                         # episode steps (4000 / 2 = 5 x 4 x 100 for PickCube); otherwise a split
+                                         # group is centred on the episodes in the batch (grouped_frac shows it)
+    reward: str = "final"                # what PPO maximises: 1 at an episode's last step if it ends in success
+                                         # (success_at_end; with seed groups it raised L2+actuation 79.6 -> 83.2 %
+                                         # in two runs, docs/training.md "Seed groups and the final reward"), or
+                                         # "sparse": 1 per step in success (ties with imitation in every run), or
                                          # "normalized_dense" (ManiSkill's shaped reward / 5: PPO traded success
-                                         # for speed with it, 97.6 -> 95.2 % at L2; docs/training.md), or
-                                         # "final": 1 at an episode's last step if it ends in success (no speed
-                                         # term: every succeeding episode of a seed group scores the same)
+                                         # for speed with it, 97.6 -> 95.2 % at L2; docs/training.md)
     through_success: bool = True         # episodes run to the time limit: holding success is rewarded
     frames_per_batch: int = 4000         # 40 episodes per update: advantages normalised over 4 episodes made
                                          # PPO a random walk (docs/training.md, "Larger PPO batches"); 12000
@@ -184,6 +188,7 @@ QUICK = [
     "demos.episodes=6", "bc.steps=150", "bc.batch_size=16", "bc.warmup_steps=20", "bc.ckpt_every=50",
     "bc.log_every=10", "ppo.total_frames=200", "ppo.frames_per_batch=100", "ppo.minibatch=20",
     "ppo.epochs=2", "ppo.critic_warmup_batches=1", "ppo.bc_decay_frames=200",
+    "ppo.group_size=1",  # a 100-frame batch holds no whole episode to compare
     "eval.episodes=4", "eval.videos=1", "eval.select_episodes=4",
 ]
 PRESETS = {"default": [], "quick": QUICK}
@@ -224,22 +229,9 @@ def _check_seed_ranges(cfg: TrainConfig) -> None:
 
 
 def _check_groups(cfg) -> None:
-    """A seed's episodes must fall in one batch of one worker for ``ppo.group_size`` to compare them."""
     g = cfg.ppo.group_size
     if g < 1:
         raise S2RError(f"ppo.group_size must be >= 1 (1 = off), got {g}.")
-    if g == 1 or not cfg.ppo.enabled:
-        return
-    from s2r.envs import TASKS
-
-    steps = max(TASKS.get(t).EPISODE_STEPS for t in cfg.env.tasks)
-    unit = cfg.ppo.workers * g * steps
-    if cfg.ppo.frames_per_batch % unit or not cfg.ppo.through_success:
-        raise S2RError(f"ppo.group_size={g} needs episodes that run to the time limit (ppo.through_success=true) "
-                       f"and ppo.frames_per_batch a multiple of workers x group_size x episode steps "
-                       f"({cfg.ppo.workers} x {g} x {steps} = {unit}), so that every seed's {g} episodes fall in "
-                       f"one batch of one worker; got frames_per_batch={cfg.ppo.frames_per_batch}, "
-                       f"through_success={cfg.ppo.through_success}.")
 
 
 def validate(cfg: TrainConfig) -> None:
