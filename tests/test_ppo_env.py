@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import dataclasses
 
+import gymnasium as gym
 import numpy as np
 import pytest
 import torch
@@ -260,24 +261,25 @@ def test_ppo_two_tasks_share_one_critic(tmp_path):
     assert first.shape[1] == priv + 25 + 384
 
 
-def test_seed_replay_mixes_failed_seeds_with_fresh_ones_reproducibly():
-    import gymnasium as gym
+class SeedRecorder(gym.Env):
+    """A gymnasium env that only records the seed of every reset (what SeedReplay passes on)."""
 
+    observation_space = gym.spaces.Box(-1, 1, (1,))
+    action_space = gym.spaces.Box(-1, 1, (1,))
+
+    def __init__(self):
+        self.seeds = []
+
+    def reset(self, *, seed=None, options=None):
+        self.seeds.append(seed)
+        return np.zeros(1, np.float32), {}
+
+
+def test_seed_replay_mixes_failed_seeds_with_fresh_ones_reproducibly():
     from s2r.envs.wrappers import SeedReplay
 
-    class Recorder(gym.Env):
-        observation_space = gym.spaces.Box(-1, 1, (1,))
-        action_space = gym.spaces.Box(-1, 1, (1,))
-
-        def __init__(self):
-            self.seeds = []
-
-        def reset(self, *, seed=None, options=None):
-            self.seeds.append(seed)
-            return np.zeros(1, np.float32), {}
-
     def seeds_after(first_seed: int, n: int = 400) -> list[int]:
-        env = SeedReplay(Recorder(), pool=[11, 22, 33], prob=0.5)
+        env = SeedReplay(SeedRecorder(), pool=[11, 22, 33], prob=0.5)
         env.reset(seed=first_seed)
         for _ in range(n):
             env.reset()
@@ -291,26 +293,13 @@ def test_seed_replay_mixes_failed_seeds_with_fresh_ones_reproducibly():
     assert len(set(fresh)) == len(fresh)  # fresh episodes do not repeat after a replay
     assert seeds_after(7) == seeds and seeds_after(8) != seeds
     with pytest.raises(ValueError, match="prob"):
-        SeedReplay(Recorder(), pool=[1], prob=2.0)
+        SeedReplay(SeedRecorder(), pool=[1], prob=2.0)
 
 
 def test_seed_replay_plays_each_seed_repeat_times_after_a_seeded_reset():
-    import gymnasium as gym
-
     from s2r.envs.wrappers import SeedReplay
 
-    class Recorder(gym.Env):
-        observation_space = gym.spaces.Box(-1, 1, (1,))
-        action_space = gym.spaces.Box(-1, 1, (1,))
-
-        def __init__(self):
-            self.seeds = []
-
-        def reset(self, *, seed=None, options=None):
-            self.seeds.append(seed)
-            return np.zeros(1, np.float32), {}
-
-    env = SeedReplay(Recorder(), pool=[], prob=0.0, repeat=3)
+    env = SeedReplay(SeedRecorder(), pool=[], prob=0.0, repeat=3)
     env.reset(seed=7)  # TorchRL's set_seed: played once, then whole groups of 3
     for _ in range(9):
         env.reset()
@@ -319,7 +308,7 @@ def test_seed_replay_plays_each_seed_repeat_times_after_a_seeded_reset():
     groups = [seeds[1:4], seeds[4:7], seeds[7:10]]
     assert all(len(set(g)) == 1 for g in groups) and len({g[0] for g in groups}) == 3
     with pytest.raises(ValueError, match="repeat"):
-        SeedReplay(Recorder(), pool=[], prob=0.0, repeat=0)
+        SeedReplay(SeedRecorder(), pool=[], prob=0.0, repeat=0)
 
 
 def test_group_centered_subtracts_the_other_episodes_of_the_seed_at_the_same_decision():
