@@ -228,12 +228,6 @@ def _check_seed_ranges(cfg: TrainConfig) -> None:
                                "must use disjoint seeds; move one offset.")
 
 
-def _check_groups(cfg) -> None:
-    g = cfg.ppo.group_size
-    if g < 1:
-        raise S2RError(f"ppo.group_size must be >= 1 (1 = off), got {g}.")
-
-
 def validate(cfg: TrainConfig) -> None:
     if not cfg.env.tasks:
         raise S2RError("No task given: pass --env TASK (e.g. --env PickCube).")
@@ -263,7 +257,8 @@ def validate(cfg: TrainConfig) -> None:
     if cfg.ppo.snapshot_every < 0:
         raise S2RError(f"ppo.snapshot_every counts PPO batches between policy snapshots and must be >= 0 "
                        f"(0 = keep only the last batch's policy), got {cfg.ppo.snapshot_every}.")
-    _check_groups(cfg)
+    if cfg.ppo.group_size < 1:
+        raise S2RError(f"ppo.group_size must be >= 1 (1 = off), got {cfg.ppo.group_size}.")
     if cfg.ppo.frames_per_batch % cfg.ppo.minibatch:
         raise S2RError("ppo.frames_per_batch must be a multiple of ppo.minibatch.")
     for name in ("execute_steps", "bc_execute_steps"):

@@ -279,9 +279,10 @@ def group_centered(adv: Tensor, seed: Tensor, step: Tensor) -> tuple[Tensor, flo
     explained variance stayed ~0.01): what is left is the effect of the action."""
     shape = adv.shape
     a, key = adv.reshape(-1).double(), seed.reshape(-1).long() * 100_003 + step.reshape(-1).long()
-    _, idx = torch.unique(key, return_inverse=True)
-    n = torch.zeros(int(idx.max()) + 1, dtype=torch.float64).index_add_(0, idx, torch.ones_like(a))[idx]
-    total = torch.zeros_like(n[: int(idx.max()) + 1]).index_add_(0, idx, a)[idx]
+    _, idx = torch.unique(key, return_inverse=True)  # one index per (seed, decision)
+    cells = int(idx.max()) + 1
+    n = torch.zeros(cells, dtype=a.dtype).index_add_(0, idx, torch.ones_like(a))[idx]
+    total = torch.zeros(cells, dtype=a.dtype).index_add_(0, idx, a)[idx]
     peers = n > 1
     out = torch.where(peers, a - (total - a) / (n - 1).clamp_min(1), a)
     return out.to(adv.dtype).reshape(shape), float(peers.double().mean())
