@@ -95,7 +95,9 @@ class SeedReplay(gym.Wrapper):
         self.pool = [int(s) for s in pool]
         self.prob = float(prob)
         self.repeat = int(repeat)
-        self._rng = np.random.default_rng()
+        # seeded from the start: a collector's first reset comes before its set_seed, and that
+        # episode's observation is what its first action sees, so a rerun must draw it the same
+        self._rng = np.random.default_rng(0)
         self._seed: int | None = None
         self._played = 0
 
