@@ -278,8 +278,9 @@ def group_centered(adv: Tensor, seed: Tensor, step: Tensor) -> tuple[Tensor, flo
     the seed decides (a 2-step latency halves success) and the critic did not predict (its
     explained variance stayed ~0.01): what is left is the effect of the action."""
     shape = adv.shape
-    a, key = adv.reshape(-1).double(), seed.reshape(-1).long() * 100_003 + step.reshape(-1).long()
-    _, idx = torch.unique(key, return_inverse=True)  # one index per (seed, decision)
+    a = adv.reshape(-1).double()
+    cell = torch.stack([seed.reshape(-1).long(), step.reshape(-1).long()], dim=1)
+    _, idx = torch.unique(cell, dim=0, return_inverse=True)  # one index per (seed, decision)
     cells = int(idx.max()) + 1
     n = torch.zeros(cells, dtype=a.dtype).index_add_(0, idx, torch.ones_like(a))[idx]
     total = torch.zeros(cells, dtype=a.dtype).index_add_(0, idx, a)[idx]
