@@ -61,7 +61,9 @@ class BCSection:
 @dataclass
 class PPOSection:
     enabled: bool = True
-    total_frames: int = 192000           # env steps: 48 batches of 4000 (docs/training.md, "PPO under actuation")
+    total_frames: int = 576000           # env steps: 144 batches of 4000, with a snapshot every 48 chosen on
+                                         # validation: from one checkpoint 192k tied imitation and 576k raised
+                                         # L2+actuation 80.0 -> 85.4 % (docs/training.md, "Three times the PPO frames")
     transfer: str = "actuation"          # transfer randomization while collecting (none, all, or a comma list
                                          # of physics, actuation, sensor): PPO sees what the demos lack. Under
                                          # actuation (0-2 steps of latency) one run raised L2+actuation 78.6 ->
@@ -130,10 +132,11 @@ class PPOSection:
     max_grad_norm: float = 0.5
     freeze_encoder: bool = True          # fine-tune fusion + head only (CPU budget)
     ckpt_every: int = 1                  # batches
-    snapshot_every: int = 0              # > 0: keep the policy every this many batches (and the last one), and the
+    snapshot_every: int = 48             # > 0: keep the policy every this many batches (and the last one), and the
                                          # select stage makes the one best on validation seeds PPO's result.
-                                         # 0 = the last batch's policy: at 8, the pick tied imitation on held-out
-                                         # seeds in two runs, at 2100 validation episodes, not 400 (docs/training.md)
+                                         # 0 = the last batch's policy. At 48 of 144 batches the snapshots scored
+                                         # 79.5 / 88.0 / 80.0 % on validation and the pick held on held-out seeds;
+                                         # at 8 of 48 the pick tied imitation in two runs (docs/training.md)
     threads: int = 1                     # >1 oversubscribes a shared CPU (OpenMP spin-waits)
 
 
