@@ -63,7 +63,8 @@ class PPOSection:
     enabled: bool = True
     total_frames: int = 576000           # env steps: 144 batches of 4000, with a snapshot every 48 chosen on
                                          # validation: from one checkpoint 192k tied imitation and 576k raised
-                                         # L2+actuation 80.0 -> 85.4 % (docs/training.md, "Three times the PPO frames")
+                                         # L2+actuation 80.0 -> 85.4 % (L2 97.0 -> 94.0 %); in the next default run the
+                                         # later snapshots fell below imitation and b0048 shipped (docs/training.md)
     transfer: str = "actuation"          # transfer randomization while collecting (none, all, or a comma list
                                          # of physics, actuation, sensor): PPO sees what the demos lack. Under
                                          # actuation (0-2 steps of latency) one run raised L2+actuation 78.6 ->
