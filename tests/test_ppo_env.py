@@ -194,13 +194,15 @@ def test_ppo_smoke_collects_updates_and_checkpoints(tmp_path):
 
 def test_ppo_critic_keeps_fitting_after_the_actors_kl_stop(tmp_path):
     """target_kl ends the actor's epochs of a batch; the critic still fits every minibatch of every
-    epoch (ppo.critic_full_epochs), with ClipPPOLoss's own critic loss."""
+    epoch (ppo.critic_full_epochs), with ClipPPOLoss's own critic loss. With ppo.lr_schedule=linear
+    the actor's rate falls with the frames done before each batch and the critic's stays."""
     from s2r.trainers.ppo import train_ppo
 
     pol = tiny_policy()
     head = pol.state_dict()["head.out.weight"].clone()
     # 10 decisions of 2 actions per batch, minibatches of 5: 2 per epoch, 3 epochs
-    cfg = smoke_ppo(epochs=3, target_kl=-1.0, critic_full_epochs=True, critic_time=True, reward_scale=0.01)
+    cfg = smoke_ppo(epochs=3, target_kl=-1.0, critic_full_epochs=True, critic_time=True, reward_scale=0.01,
+                    lr_schedule="linear")
     logged = []
     train_ppo(pol, cfg, ENV, ["PickCube"], "L0", tmp_path / "ppo_last.pt", privileged_dim=20,
               progress=False, log=lambda f, v: logged.append(v), execute=2)
@@ -208,6 +210,7 @@ def test_ppo_critic_keeps_fitting_after_the_actors_kl_stop(tmp_path):
     assert warm["minibatches"] == 6 and warm["critic_minibatches"] == 6 and warm["kl_stop"] == 0.0
     assert stopped["kl_stop"] == 1.0 and stopped["minibatches"] == 1 and stopped["critic_minibatches"] == 6
     assert np.isfinite(stopped["loss_critic_after_stop"]) and "explained_variance" in stopped
+    assert warm["lr_actor"] == pytest.approx(cfg.lr) and stopped["lr_actor"] == pytest.approx(cfg.lr / 2)
     assert not torch.equal(pol.state_dict()["head.out.weight"], head)   # the one actor step happened
     from s2r.io import load_torch
 
@@ -457,6 +460,20 @@ def test_adaptive_lr_holds_each_batch_near_the_target_kl():
     assert adapt_lr(3e-5, 0.05, cfg) == pytest.approx(3e-5)
     assert adapt_lr(1.2e-6, 1.0, cfg) == pytest.approx(1e-6)
     assert adapt_lr(9e-5, 0.0, cfg) == pytest.approx(1e-4)
+
+
+def test_linear_lr_schedule_falls_to_zero_at_the_budget_and_excludes_the_adaptive_lr():
+    from s2r.errors import S2RError
+    from s2r.trainers.config import make_config
+    from s2r.trainers.ppo import lr_factor
+
+    cfg = dataclasses.replace(PPOSection(), total_frames=1000, lr_schedule="linear")
+    assert [lr_factor(cfg, f) for f in (0, 250, 1000, 1200)] == [1.0, 0.75, 0.0, 0.0]
+    assert lr_factor(dataclasses.replace(cfg, lr_schedule="constant"), 900) == 1.0
+    with pytest.raises(S2RError, match="unknown schedule 'cosine'; accepted: constant, linear"):
+        make_config("default", ["ppo.lr_schedule=cosine"])
+    with pytest.raises(S2RError, match="both set the actor's learning rate"):
+        make_config("default", ["ppo.lr_schedule=linear", "ppo.adaptive_lr=true"])
 
 
 def test_ppo_seed_makes_a_rerun_collect_and_update_the_same(tmp_path):

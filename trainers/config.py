@@ -115,6 +115,9 @@ class PPOSection:
     adaptive_lr: bool = False            # True: after each batch the actor's lr is divided by 1.5 if the batch
                                          # moved KL above 2 x target_kl, multiplied by 1.5 below half of it
                                          # (off: it tied imitation, runs R1 and R2 in docs/training.md)
+    lr_schedule: str = "constant"        # "linear": the policy's learning rates (actor, latency, points; not the
+                                         # critic's) fall linearly to 0 at total_frames, so late batches move the
+                                         # policy less (the KL stop caps a batch's move, not where the moves lead)
     lr_min: float = 1e-7                 # bounds of the adaptive actor lr
     lr_max: float = 3e-4
     critic_time: bool = False            # True: the critic reads the share of the episode left and an episode's
@@ -197,6 +200,7 @@ QUICK = [
 ]
 PRESETS = {"default": [], "quick": QUICK}
 PPO_REWARDS = ("normalized_dense", "sparse", "final")
+LR_SCHEDULES = ("constant", "linear")
 
 
 def make_config(preset: str = "default", overrides: list[str] | None = None, **env: Any) -> TrainConfig:
@@ -258,6 +262,13 @@ def validate(cfg: TrainConfig) -> None:
     if not 0 < cfg.ppo.lr_min <= cfg.ppo.lr_max:
         raise S2RError(f"ppo.lr_min and ppo.lr_max bound the adaptive actor learning rate and need "
                        f"0 < lr_min <= lr_max, got {cfg.ppo.lr_min} and {cfg.ppo.lr_max}.")
+    if cfg.ppo.lr_schedule not in LR_SCHEDULES:
+        raise S2RError(f"ppo.lr_schedule: unknown schedule {cfg.ppo.lr_schedule!r}; accepted: "
+                       f"{', '.join(LR_SCHEDULES)} (constant: the configured rates throughout; linear: the "
+                       "policy's rates fall linearly to 0 at ppo.total_frames).")
+    if cfg.ppo.lr_schedule != "constant" and cfg.ppo.adaptive_lr:
+        raise S2RError("ppo.adaptive_lr and ppo.lr_schedule both set the actor's learning rate; use one "
+                       "(ppo.adaptive_lr=false, or ppo.lr_schedule=constant).")
     if cfg.ppo.snapshot_every < 0:
         raise S2RError(f"ppo.snapshot_every counts PPO batches between policy snapshots and must be >= 0 "
                        f"(0 = keep only the last batch's policy), got {cfg.ppo.snapshot_every}.")

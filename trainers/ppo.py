@@ -295,6 +295,14 @@ def bc_weight(cfg, frames: int) -> float:
     return cfg.bc_coef * max(0.0, 1.0 - frames / cfg.bc_decay_frames)
 
 
+def lr_factor(cfg, frames: int) -> float:
+    """The share of its configured rate each policy parameter group trains at after ``frames`` env
+    steps (``ppo.lr_schedule``); a function of the frames done, so a resumed run continues it."""
+    if cfg.lr_schedule == "linear":
+        return max(0.0, 1.0 - frames / cfg.total_frames)
+    return 1.0
+
+
 def train_ppo(policy: nn.Module, cfg, env_cfg: dict[str, Any], tasks: list[str], rand: str,
               ckpt_path: Path, *, privileged_dim: int, log: Callable[[int, dict[str, float]], None],
               progress: bool = True, execute: int = 1,
@@ -342,6 +350,7 @@ def train_ppo(policy: nn.Module, cfg, env_cfg: dict[str, Any], tasks: list[str],
     if point_params:
         groups.append({"params": [p for p in policy.parameters() if p in point_params], "lr": cfg.points_lr})
     opt = torch.optim.AdamW(groups, weight_decay=0.0)
+    base_lrs = [g["lr"] for g in groups]  # ppo.lr_schedule scales these (the critic's, group 1, stays)
     frames, batches = 0, 0
     if ck is not None:
         actor.load_state_dict(ck["actor"])
@@ -388,6 +397,9 @@ def train_ppo(policy: nn.Module, cfg, env_cfg: dict[str, Any], tasks: list[str],
             n = data.numel() * k
             frames += n
             batches += 1
+            if cfg.lr_schedule != "constant":
+                for i, g in enumerate(opt.param_groups):
+                    g["lr"] = base_lrs[i] if i == 1 else base_lrs[i] * lr_factor(cfg, frames - n)
             stats = _update(data, actor_mean, critic, reference, loss_mod, gae, opt, cfg,
                             critic_only=batches <= cfg.critic_warmup_batches, bc_w=bc_weight(cfg, frames - n),
                             minibatch=max(1, cfg.minibatch // k), execute=k,
