@@ -47,7 +47,9 @@ def main(argv: list[str] | None = None) -> int:
     held = {cand: cached_episodes(cfg, a.run, cand, path, out_dir / f"{cand}-{a.episodes}.json", a.episodes,
                                   cfg.eval.seed_offset, f"held-out {cand}", not a.no_progress)
             for cand, path in cands.items()}
-    val = {c: pooled(json.loads((a.run / "selection" / f"{c}.json").read_text())["results"])
+    cond = ppo_condition(cfg)  # the selection may also have validated at other levels
+    val = {c: pooled([r for r in json.loads((a.run / "selection" / f"{c}.json").read_text())["results"]
+                      if r["level"] == cond])
            for c in cands if (a.run / "selection" / f"{c}.json").is_file()}
     print(f"{a.run.name}: {ppo_condition(cfg)}, validation {sel['episodes']} seeds ({sel['seed_offset']}+), "
           f"held-out {a.episodes} seeds ({cfg.eval.seed_offset}+); PPO's pick {sel.get('ppo_snapshot')}, "

@@ -12,9 +12,10 @@ from s2r.trainers.evaluate import pooled
 from s2r.trainers.selection import choose, pick_snapshot, selection_markdown
 
 
-def _eps(successes: list[bool], at_end: list[bool] | None = None) -> list[dict]:
+def _eps(successes: list[bool], at_end: list[bool] | None = None, level: str = "L2+actuation") -> list[dict]:
     at_end = successes if at_end is None else at_end
-    return [{"success_once": a, "success_at_end": b, "return": 1.0} for a, b in zip(successes, at_end)]
+    return [{"success_once": a, "success_at_end": b, "return": 1.0, "level": level}
+            for a, b in zip(successes, at_end)]
 
 
 def test_choose_the_higher_validation_success_and_keep_ppo_on_a_tie():
@@ -53,10 +54,11 @@ def test_best_stage_follows_the_selection(tmp_path):
            "stages": {"bc": pooled(_eps([True] * 3)), "ppo": pooled(_eps([False] * 3))}}
     (tmp_path / "selection.json").write_text(json.dumps(sel))
     assert finished_stage(tmp_path) == "bc" and finished_stage(tmp_path, "ppo") == "ppo"
-    assert "**bc**" in selection_markdown(sel) and "| ppo | 0.0% | 0.0% | 1.00 |" in selection_markdown(sel)
+    # a selection.json from before levels names its one level
+    assert "**bc**" in selection_markdown(sel) and "| ppo | 0.0% / 0.0% | 0.0% | 1.00 |" in selection_markdown(sel)
     sel.update(ppo_snapshot="b0002", snapshots={"b0001": pooled(_eps([False] * 3)), "b0002": sel["stages"]["ppo"]})
     md = selection_markdown(sel)
-    assert "| ppo (snapshot b0002) | 0.0% |" in md and "| ppo snapshot b0001 | 0.0% |" in md
+    assert "| ppo (snapshot b0002) | 0.0% / 0.0% |" in md and "| ppo snapshot b0001 | 0.0% / 0.0% |" in md
 
 
 def test_validation_seeds_must_not_overlap_held_out_or_probe_seeds():
@@ -79,7 +81,7 @@ def test_select_stage_picks_a_snapshot_as_ppos_result(tmp_path, monkeypatch, sna
     from s2r.io import load_torch
     from test_ppo_env import tiny_policy
 
-    cfg = make_config("default", ["eval.select_episodes=10"])
+    cfg = make_config("default", ["eval.select_episodes=10", "eval.select_levels=[L2+actuation]"])
     save(cfg, tmp_path / "config.yaml")
     ck = tmp_path / "checkpoints"
     (ck / "ppo_snapshots").mkdir(parents=True)
@@ -93,9 +95,9 @@ def test_select_stage_picks_a_snapshot_as_ppos_result(tmp_path, monkeypatch, sna
     rates.update({"b0008": 6, "b0016": 8, "b0024": 8})   # b0024 ties b0016: the later one wins
     by_bias = {float(i): n for i, n in enumerate(["bc", "ppo", "b0008", "b0016", "b0024"])}
 
-    def episodes(cfg, run_dir, policy, name, stage, n, offset, tag, progress):
+    def episodes(cfg, run_dir, policy, name, stage, n, offset, tag, progress, levels):
         k = rates[by_bias[float(policy.head.out.bias[0])]]
-        return _eps([True] * k + [False] * (n - k))
+        return _eps([True] * k + [False] * (n - k), level=levels[0])
 
     monkeypatch.setattr(run, "training_level_episodes", episodes)
     sel = run.stage_select(cfg, tmp_path, progress=False)
@@ -116,7 +118,8 @@ def test_select_stage_reruns_cached_episodes_only_when_their_execution_mode_chan
     import s2r.trainers.run as run
     from test_ppo_env import tiny_policy
 
-    cfg = make_config("default", ["eval.select_episodes=4", "eval.compensate_latency=true"])
+    cfg = make_config("default", ["eval.select_episodes=4", "eval.compensate_latency=true",
+                                  "eval.select_levels=[L2+actuation]"])
     assert (cfg.eval.compensate_for("bc"), cfg.eval.compensate_for("ppo")) == (False, True)
     ck = tmp_path / "checkpoints"
     ck.mkdir()
@@ -125,9 +128,9 @@ def test_select_stage_reruns_cached_episodes_only_when_their_execution_mode_chan
         run.save_policy(ck / f"{name}.pt", pol, "chunk_vla", name)
     calls = []
 
-    def episodes(cfg, run_dir, policy, name, stage, n, offset, tag, progress):
+    def episodes(cfg, run_dir, policy, name, stage, n, offset, tag, progress, levels):
         calls.append((stage, cfg.eval.compensate_for(stage)))
-        return _eps([True] * n)
+        return _eps([True] * n, level=levels[0])
 
     monkeypatch.setattr(run, "training_level_episodes", episodes)
     run.stage_select(cfg, tmp_path, progress=False)
@@ -139,3 +142,53 @@ def test_select_stage_reruns_cached_episodes_only_when_their_execution_mode_chan
     cfg.eval.compensate_latency = False
     run.stage_select(cfg, tmp_path, progress=False)
     assert calls[2:] == [("ppo", False)]
+
+
+def test_select_stage_weighs_ppos_condition_and_the_training_level_alike(tmp_path, monkeypatch):
+    """By default the selection validates in PPO's condition (L2+actuation) and at the training
+    level (L2): a snapshot that gains 2 in the one and loses 4 in the other is not picked, and
+    neither is a PPO that does so against imitation. A selection cache from before levels (PPO's
+    condition only) is reused and only the missing level runs."""
+    import torch
+
+    import s2r.trainers.run as run
+    from test_ppo_env import tiny_policy
+
+    cfg = make_config("default", ["eval.select_episodes=10"])
+    assert run.select_levels(cfg) == ["L2+actuation", "L2"]
+    assert run.select_levels(make_config("default", ["ppo.transfer=none"])) == ["L2"]
+    ck = tmp_path / "checkpoints"
+    (ck / "ppo_snapshots").mkdir(parents=True)
+    pol = tiny_policy()
+    names = ["bc", "b0048", "b0096"]
+    for i, name in enumerate(names):
+        with torch.no_grad():
+            pol.head.out.bias.fill_(float(i))
+        run.save_policy(ck / "bc.pt" if name == "bc" else ck / "ppo_snapshots" / f"{name}.pt", pol, "chunk_vla",
+                        "bc" if name == "bc" else "ppo", {"batches": i})
+    # successes of 10 at (L2+actuation, L2)
+    rates = {"bc": (7, 9), "b0048": (8, 9), "b0096": (9, 5)}
+    calls = []
+
+    def episodes(cfg, run_dir, policy, name, stage, n, offset, tag, progress, levels):
+        cand = names[int(policy.head.out.bias[0])]
+        calls.append((cand, levels[0]))
+        k = rates[cand][["L2+actuation", "L2"].index(levels[0])]
+        return _eps([True] * k + [False] * (n - k), level=levels[0])
+
+    monkeypatch.setattr(run, "training_level_episodes", episodes)
+    (tmp_path / "selection").mkdir()
+    legacy = {"mode": run.execution_mode(cfg, "bc"), "results": _eps([True] * 7 + [False] * 3)}
+    (tmp_path / "selection" / "bc.json").write_text(json.dumps(legacy))
+    sel = run.stage_select(cfg, tmp_path, progress=False)
+    assert ("bc", "L2+actuation") not in calls and ("bc", "L2") in calls and len(calls) == 5
+    assert sel["levels"] == ["L2+actuation", "L2"] and sel["ppo_snapshot"] == "b0048" and sel["chosen"] == "ppo"
+    assert sel["snapshots"]["b0096"]["success_at_end"] == pytest.approx(0.7)          # (0.9 + 0.5) / 2
+    assert sel["stages"]["bc"]["levels"]["L2"]["success_at_end"] == pytest.approx(0.9)
+    md = selection_markdown(sel)
+    assert "| L2+actuation once / at_end | L2 once / at_end | mean at_end |" in md
+    assert "| ppo snapshot b0096 | 90.0% / 90.0% | 50.0% / 50.0% | 70.0% | 1.00 |" in md
+    rates["b0048"] = (9, 5)   # a fresh selection: now both snapshots trade L2 for L2+actuation
+    for f in (tmp_path / "selection").glob("b*.json"):
+        f.unlink()
+    assert run.stage_select(cfg, tmp_path, progress=False)["chosen"] == "bc"

@@ -119,13 +119,14 @@ def test_kill9_during_ppo_then_resume(tmp_path):
         frames = [int(r["step"]) for r in csv.DictReader(f) if r["stage"] == "ppo" and r["name"] == "reward_mean"]
     assert frames == list(range(20, 201, 20))                   # one row per batch, none lost or doubled
     # PPO kept a snapshot every 8 batches and after its last; the quick preset's selection ran
-    # imitation and each snapshot on 4 validation seeds, made the best snapshot ppo.pt and shipped
+    # imitation and each snapshot on 4 validation seeds at L2+actuation and L2, made the best snapshot ppo.pt and shipped
     # the better of the two ("best" loads its choice)
     snaps = sorted(p.name for p in (run_dir / "checkpoints" / "ppo_snapshots").iterdir())
     assert snaps == ["b0008.pt", "b0010.pt"]
     sel = json.loads((run_dir / "selection.json").read_text())
     assert sel["episodes"] == 4 and set(sel["stages"]) == {"bc", "ppo"} and set(sel["snapshots"]) == {"b0008", "b0010"}
-    assert sel["stages"]["bc"]["episodes"] == 4 and sel["stages"]["ppo"] == sel["snapshots"][sel["ppo_snapshot"]]
+    assert sel["levels"] == ["L2+actuation", "L2"] and sel["stages"]["bc"]["episodes"] == 8   # 4 per level
+    assert sel["stages"]["ppo"] == sel["snapshots"][sel["ppo_snapshot"]]
     picked = load_torch(run_dir / "checkpoints" / "ppo_snapshots" / f"{sel['ppo_snapshot']}.pt")
     shipped = load_torch(run_dir / "checkpoints" / "ppo.pt")
     assert picked["batches"] == shipped["batches"] and torch.equal(picked["policy"]["head.out.weight"],

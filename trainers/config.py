@@ -165,6 +165,10 @@ class EvalSection:
     # and the arm stalls; 20 L2 seeds: 0 % success at 1, 55 % at 4, 40 % at 8, 45 % at 16)
     select_episodes: int = 200           # validation seeds per task choosing the shipped policy (and PPO's
                                          # snapshot, ppo.snapshot_every); 0 = no selection: PPO if it ran
+    select_levels: list[str] = field(default_factory=list)  # conditions the selection validates in, weighed
+                                         # alike; [] = PPO's condition and the training level (L2+actuation, L2):
+                                         # a pick on L2+actuation alone raised it 80.0 -> 85.4 % and lowered L2
+                                         # 97.0 -> 94.0 % on held-out seeds (docs/training.md)
     select_seed_offset: int = 3_000_000  # validation seeds: offset + i (disjoint from demo, eval, probe seeds)
     videos: int = 3                      # rollout mp4s per evaluated stage (at the training level)
     stages: list[str] = field(default_factory=lambda: ["bc", "ppo"])
@@ -250,7 +254,7 @@ def validate(cfg: TrainConfig) -> None:
                        "(normalized_dense: ManiSkill's shaped reward divided by its maximum; sparse: 1 per step "
                        "in success, -1 per step in a failure state; final: 1 at an episode's last step if it ends in success, "
                        "which is success_at_end).")
-    for lv in cfg.eval.levels:
+    for lv in cfg.eval.levels + cfg.eval.select_levels:
         split_condition(lv)
     if not 0.0 <= cfg.ppo.replay_prob <= 1.0 or cfg.ppo.replay_probe < 0:
         raise S2RError(f"ppo.replay_prob must lie in [0, 1] and ppo.replay_probe be >= 0, got "

@@ -304,17 +304,19 @@ def ppo_condition(cfg: TrainConfig) -> str:
 
 
 def training_level_episodes(cfg: TrainConfig, run_dir: Path, policy: torch.nn.Module, name: str, stage: str,
-                            episodes: int, seed_offset: int, tag: str, progress: bool) -> list[dict]:
+                            episodes: int, seed_offset: int, tag: str, progress: bool,
+                            levels: list[str] | None = None) -> list[dict]:
     """``policy`` (a ``stage`` checkpoint: its chunk execution) on ``episodes`` seeds per task from
-    ``seed_offset`` in PPO's condition (``ppo_condition``: the training level, plus the transfer
-    randomization PPO trains under), without videos: the replay probe and the selection."""
+    ``seed_offset`` at each of ``levels`` (default: PPO's condition, ``ppo_condition``: the training
+    level plus the transfer randomization PPO trains under), without videos: the replay probe and
+    the selection."""
     from s2r.trainers.evaluate import evaluate_policy
 
     mode = execution_mode(cfg, stage, policy.config.chunk)
-    return evaluate_policy(policy, name, tasks=cfg.env.tasks, levels=[ppo_condition(cfg)], episodes=episodes,
-                           env=env_kwargs(cfg), seed_offset=seed_offset, workers=cfg.eval.workers,
-                           execute_steps=mode["execute"], video_dir=run_dir / "videos", videos=0,
-                           video_level=cfg.env.rand, tag=tag, progress=progress,
+    return evaluate_policy(policy, name, tasks=cfg.env.tasks, levels=levels or [ppo_condition(cfg)],
+                           episodes=episodes, env=env_kwargs(cfg), seed_offset=seed_offset,
+                           workers=cfg.eval.workers, execute_steps=mode["execute"], video_dir=run_dir / "videos",
+                           videos=0, video_level=cfg.env.rand, tag=tag, progress=progress,
                            compensate_latency=mode["compensate"])
 
 
@@ -326,21 +328,29 @@ def execution_mode(cfg: TrainConfig, stage: str, chunk: int | None = None) -> di
 
 
 def cached_episodes(cfg: TrainConfig, run_dir: Path, cand: str, path: Path, cache: Path, episodes: int,
-                    seed_offset: int, tag: str, progress: bool) -> list[dict]:
-    """The episodes of checkpoint ``path`` (``cand``: "bc" or a PPO snapshot's name) in PPO's
-    condition (``training_level_episodes``), kept in ``cache`` once run: a killed selection or bench
-    resumes with the next policy. The cache records the execution mode; a run resumed with another
-    (``eval.execute_steps``, ``eval.compensate_latency``, ...) runs the episodes again."""
+                    seed_offset: int, tag: str, progress: bool, levels: list[str] | None = None) -> list[dict]:
+    """The episodes of checkpoint ``path`` (``cand``: "bc" or a PPO snapshot's name) at each of
+    ``levels`` (``training_level_episodes``; default PPO's condition), kept in ``cache`` level by
+    level as each is run: a killed selection or bench resumes with the next level or policy. The
+    cache records the execution mode; a run resumed with another (``eval.execute_steps``,
+    ``eval.compensate_latency``, ...) runs the episodes again."""
+    levels = levels or [ppo_condition(cfg)]
     stage = "bc" if cand == "bc" else "ppo"
     mode = execution_mode(cfg, stage)  # the settings; the checkpoint is loaded only to run it
-    if cache.is_file():
-        kept = json.loads(cache.read_text())
-        if kept.get("mode") == mode and len(kept["results"]) == episodes * len(cfg.env.tasks):
-            return kept["results"]
-    policy, name = load_policy_file(path)
-    results = training_level_episodes(cfg, run_dir, policy, name, stage, episodes, seed_offset, tag, progress)
-    write_json_atomic(cache, {"mode": mode, "results": results})
-    return results
+    kept = json.loads(cache.read_text()) if cache.is_file() else {}
+    by_level: dict[str, list[dict]] = {}
+    for r in kept.get("results", []) if kept.get("mode") == mode else []:
+        by_level.setdefault(r["level"], []).append(r)
+    policy = name = None
+    for lv in levels:
+        if len(by_level.get(lv, [])) == episodes * len(cfg.env.tasks):
+            continue
+        if policy is None:
+            policy, name = load_policy_file(path)
+        by_level[lv] = training_level_episodes(cfg, run_dir, policy, name, stage, episodes, seed_offset,
+                                               f"{tag} {lv}" if len(levels) > 1 else tag, progress, levels=[lv])
+        write_json_atomic(cache, {"mode": mode, "results": [r for rs in by_level.values() for r in rs]})
+    return [r for lv in levels for r in by_level[lv]]
 
 
 def ppo_snapshots(run_dir: Path) -> dict[str, Path]:
@@ -352,35 +362,44 @@ def ppo_snapshots(run_dir: Path) -> dict[str, Path]:
     return snaps or {"ppo": run_dir / "checkpoints" / "ppo.pt"}
 
 
+def select_levels(cfg: TrainConfig) -> list[str]:
+    """The conditions the select stage validates in: ``eval.select_levels``, or by default PPO's
+    condition and the training level (one when PPO trains without transfer randomization)."""
+    return list(dict.fromkeys(cfg.eval.select_levels or [ppo_condition(cfg), cfg.env.rand]))
+
+
 def stage_select(cfg: TrainConfig, run_dir: Path, progress: bool) -> dict[str, Any]:
-    """Imitation and each PPO snapshot on ``eval.select_episodes`` validation seeds per task in PPO's
-    condition; the best snapshot becomes ``checkpoints/ppo.pt`` (PPO's result), then the better of
-    imitation and it ships (``selection.json``). Each policy's results are kept under selection/ as
-    soon as they exist, so a killed selection resumes with the next one."""
+    """Imitation and each PPO snapshot on ``eval.select_episodes`` validation seeds per task at each
+    of ``select_levels``; the snapshot best on average over them becomes ``checkpoints/ppo.pt``
+    (PPO's result), then the better of imitation and it ships (``selection.json``). Each policy's
+    results are kept under selection/ as soon as they exist, so a killed selection resumes with
+    the next one."""
     from s2r.trainers.evaluate import pooled
-    from s2r.trainers.selection import SELECTION_FILE, choose, pick_snapshot
+    from s2r.trainers.selection import SELECTION_FILE, choose, over_levels, pick_snapshot
 
     part = run_dir / "selection"
     part.mkdir(exist_ok=True)
+    levels = select_levels(cfg)
     candidates = {"bc": run_dir / "checkpoints" / "bc.pt", **ppo_snapshots(run_dir)}
     summaries = {}
     for cand, path in candidates.items():
         results = cached_episodes(cfg, run_dir, cand, path, part / f"{cand}.json", cfg.eval.select_episodes,
-                                  cfg.eval.select_seed_offset, f"select {cand}", progress)
-        summaries[cand] = pooled(results)  # all tasks' episodes: one rate each
+                                  cfg.eval.select_seed_offset, f"select {cand}", progress, levels=levels)
+        # all tasks' episodes pooled per level, then the levels weighed alike
+        summaries[cand] = over_levels({lv: pooled([r for r in results if r["level"] == lv]) for lv in levels})
     snaps = {k: v for k, v in summaries.items() if k != "bc"}
     pick = pick_snapshot(snaps)
     if candidates[pick] != run_dir / "checkpoints" / "ppo.pt":
         save_torch_atomic(load_torch(candidates[pick]), run_dir / "checkpoints" / "ppo.pt")
     stages = {"bc": summaries["bc"], "ppo": snaps[pick]}
-    sel = {"chosen": choose(stages), "level": ppo_condition(cfg), "episodes": cfg.eval.select_episodes,
+    sel = {"chosen": choose(stages), "levels": levels, "episodes": cfg.eval.select_episodes,
            "seed_offset": cfg.eval.select_seed_offset, "stages": stages}
     if pick != "ppo":  # snapshots were kept (ppo.snapshot_every)
         sel.update(ppo_snapshot=pick, snapshots=snaps)
     write_json_atomic(run_dir / SELECTION_FILE, sel)
     which = f"PPO's result: snapshot {pick} of {len(snaps)}; " if pick != "ppo" else ""
-    print(f"[s2r train] {which}ships {sel['chosen']}: validation success_at_end imitation "
-          f"{stages['bc']['success_at_end']:.1%}, PPO {stages['ppo']['success_at_end']:.1%}", flush=True)
+    print(f"[s2r train] {which}ships {sel['chosen']}: validation success_at_end (mean of {', '.join(levels)}) "
+          f"imitation {stages['bc']['success_at_end']:.1%}, PPO {stages['ppo']['success_at_end']:.1%}", flush=True)
     return sel
 
 
