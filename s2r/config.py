@@ -9,7 +9,7 @@ import dataclasses
 import types
 import typing
 from pathlib import Path
-from typing import Any, TypeVar
+from typing import Any, Callable, TypeVar
 
 import yaml
 
@@ -120,7 +120,8 @@ def save(cfg: Any, path: str | Path) -> None:
     write_text_atomic(path, yaml.safe_dump(to_dict(cfg), sort_keys=False))
 
 
-def load(cls: type[C], path: str | Path) -> C:
+def load(cls: type[C], path: str | Path, migrate: Callable[[dict[str, Any]], dict[str, Any]] | None = None) -> C:
+    """``cls`` from the YAML file ``path``; ``migrate`` first rewrites the keys of an older version."""
     path = Path(path)
     if not path.is_file():
         raise S2RError(f"Config file {str(path)!r} does not exist.")
@@ -128,4 +129,4 @@ def load(cls: type[C], path: str | Path) -> C:
         data = yaml.safe_load(path.read_text()) or {}
     except yaml.YAMLError as e:
         raise S2RError(f"Config file {str(path)!r} is not valid YAML: {e}") from e
-    return from_dict(cls, data)
+    return from_dict(cls, migrate(data) if migrate else data)

@@ -53,9 +53,9 @@ def test_bad_overrides_are_user_errors():
     assert make_config("default", ["ppo.reward=sparse"]).ppo.reward == "sparse"
     with pytest.raises(S2RError, match="lr_min <= lr_max"):
         make_config("default", ["ppo.lr_min=1e-3", "ppo.lr_max=1e-4"])
-    with pytest.raises(S2RError, match="ppo.snapshot_every counts PPO batches .* got -1"):
-        make_config("default", ["ppo.snapshot_every=-1"])
-    assert make_config("default", ["ppo.snapshot_every=0"]).ppo.snapshot_every == 0
+    with pytest.raises(S2RError, match="ppo.snapshots counts the policy snapshots .* got -1"):
+        make_config("default", ["ppo.snapshots=-1"])
+    assert make_config("default", ["ppo.snapshots=0"]).ppo.snapshots == 0
     assert make_config("default").ppo.group_size == 4 and make_config("quick").ppo.group_size == 1
     with pytest.raises(S2RError, match="ppo.group_size must be >= 1"):
         make_config("default", ["ppo.group_size=0"])
@@ -115,3 +115,30 @@ def test_checkpoint_from_before_the_goal_command_is_refused_clearly(tmp_path):
         load_policy_file(tmp_path / "old.pt")
     save_policy(tmp_path / "new.pt", build_policy("chunk_vla", dict(small, proprio_dim=25)), "chunk_vla", "bc")
     assert load_policy_file(tmp_path / "new.pt")[0].config.proprio_dim == 25
+
+
+def test_snapshots_follow_the_ppo_budget_and_old_run_configs_load(tmp_path):
+    """ppo.snapshots spreads its count over whatever budget PPO has (a snapshot interval in batches
+    left a 48-batch run one snapshot), and a run config from before it, with ppo.snapshot_every,
+    loads as the same snapshots."""
+    import yaml
+
+    from s2r.config import to_dict
+    from s2r.trainers.ppo import snapshot_interval
+    from s2r.trainers.run import load_run_config
+
+    cfg = make_config("default")
+    assert cfg.ppo.snapshots == 3 and snapshot_interval(cfg.ppo) == 48                 # 144 batches
+    assert snapshot_interval(make_config("default", ["ppo.total_frames=192000"]).ppo) == 16
+    assert snapshot_interval(make_config("default", ["ppo.total_frames=190000"]).ppo) == 16   # 48 batches, last short
+    assert snapshot_interval(make_config("default", ["ppo.snapshots=0"]).ppo) == 0
+    assert snapshot_interval(make_config("quick").ppo) == 1                             # 2 batches: both kept
+
+    for every, frames, snaps in ((48, 576000, 3), (8, 192000, 6), (0, 576000, 0), (48, 192000, 1)):
+        old = to_dict(make_config("default", [f"ppo.total_frames={frames}"]))
+        old["ppo"].pop("snapshots")
+        old["ppo"]["snapshot_every"] = every
+        run = tmp_path / f"run-{every}-{frames}"
+        run.mkdir()
+        (run / "config.yaml").write_text(yaml.safe_dump(old))
+        assert load_run_config(run).ppo.snapshots == snaps

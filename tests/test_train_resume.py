@@ -86,7 +86,7 @@ def test_kill9_during_ppo_then_resume(tmp_path):
     sets = [s for s in SMALL if not s.startswith("ppo.")] + [
         f"demos.dir={ds.root}", "demos.episodes=3", "bc.steps=20", "bc.ckpt_every=10", "ppo.enabled=true",
         "ppo.total_frames=200", "ppo.frames_per_batch=20", "ppo.minibatch=10", "ppo.epochs=1",
-        "ppo.workers=1", "ppo.critic_warmup_batches=1", "ppo.bc_decay_frames=100", "ppo.snapshot_every=8"]
+        "ppo.workers=1", "ppo.critic_warmup_batches=1", "ppo.bc_decay_frames=100", "ppo.snapshots=2"]
     env = dict(os.environ, PYTHONUNBUFFERED="1")
     proc = subprocess.Popen([sys.executable, "-m", "s2r.cli", "train", "--no-progress", "--env", "PickCube",
                              "--preset", "quick", "--out", str(tmp_path / "runs")]
@@ -118,13 +118,13 @@ def test_kill9_during_ppo_then_resume(tmp_path):
     with open(run_dir / "metrics.csv") as f:
         frames = [int(r["step"]) for r in csv.DictReader(f) if r["stage"] == "ppo" and r["name"] == "reward_mean"]
     assert frames == list(range(20, 201, 20))                   # one row per batch, none lost or doubled
-    # PPO kept a snapshot every 8 batches and after its last; the quick preset's selection ran
+    # PPO kept two snapshots evenly spaced over its 10 batches; the quick preset's selection ran
     # imitation and each snapshot on 4 validation seeds at L2+actuation and L2, made the best snapshot ppo.pt and shipped
     # the better of the two ("best" loads its choice)
     snaps = sorted(p.name for p in (run_dir / "checkpoints" / "ppo_snapshots").iterdir())
-    assert snaps == ["b0008.pt", "b0010.pt"]
+    assert snaps == ["b0005.pt", "b0010.pt"]
     sel = json.loads((run_dir / "selection.json").read_text())
-    assert sel["episodes"] == 4 and set(sel["stages"]) == {"bc", "ppo"} and set(sel["snapshots"]) == {"b0008", "b0010"}
+    assert sel["episodes"] == 4 and set(sel["stages"]) == {"bc", "ppo"} and set(sel["snapshots"]) == {"b0005", "b0010"}
     assert sel["levels"] == ["L2+actuation", "L2"] and sel["stages"]["bc"]["episodes"] == 8   # 4 per level
     assert sel["stages"]["ppo"] == sel["snapshots"][sel["ppo_snapshot"]]
     picked = load_torch(run_dir / "checkpoints" / "ppo_snapshots" / f"{sel['ppo_snapshot']}.pt")

@@ -136,11 +136,11 @@ class PPOSection:
     max_grad_norm: float = 0.5
     freeze_encoder: bool = True          # fine-tune fusion + head only (CPU budget)
     ckpt_every: int = 1                  # batches
-    snapshot_every: int = 48             # > 0: keep the policy every this many batches (and the last one), and the
-                                         # select stage makes the one best on validation seeds PPO's result.
-                                         # 0 = the last batch's policy. At 48 of 144 batches the snapshots scored
-                                         # 79.5 / 88.0 / 80.0 % on validation and the pick held on held-out seeds;
-                                         # at 8 of 48 the pick tied imitation in two runs (docs/training.md)
+    snapshots: int = 3                   # > 0: keep this many policy snapshots, evenly spaced over PPO's batches (the
+                                         # last batch's among them), and the select stage makes the one best on
+                                         # validation seeds PPO's result; 0 = the last batch's policy. Three over 144
+                                         # batches scored 79.5 / 88.0 / 80.0 % on validation and the pick held on
+                                         # held-out seeds; six over 48 tied imitation in two runs (docs/training.md)
     threads: int = 1                     # >1 oversubscribes a shared CPU (OpenMP spin-waits)
 
 
@@ -164,7 +164,7 @@ class EvalSection:
     # (as ACT executes chunks: re-planning every step, the first action at the cube stays "open"
     # and the arm stalls; 20 L2 seeds: 0 % success at 1, 55 % at 4, 40 % at 8, 45 % at 16)
     select_episodes: int = 200           # validation seeds per task choosing the shipped policy (and PPO's
-                                         # snapshot, ppo.snapshot_every); 0 = no selection: PPO if it ran
+                                         # snapshot, ppo.snapshots); 0 = no selection: PPO if it ran
     select_levels: list[str] = field(default_factory=list)  # conditions the selection validates in, weighed
                                          # alike; [] = PPO's condition and the training level (L2+actuation, L2):
                                          # a pick on L2+actuation alone raised it 80.0 -> 85.4 % and lowered L2
@@ -205,6 +205,25 @@ QUICK = [
 PRESETS = {"default": [], "quick": QUICK}
 PPO_REWARDS = ("normalized_dense", "sparse", "final")
 LR_SCHEDULES = ("constant", "linear")
+
+
+def ppo_batches(ppo: PPOSection) -> int:
+    """PPO's updates: ``total_frames`` in batches of ``frames_per_batch`` (the last may be short)."""
+    return -(-ppo.total_frames // ppo.frames_per_batch)
+
+
+def migrate_run_config(data: dict[str, Any]) -> dict[str, Any]:
+    """The config of a run made by an older version, in today's keys: ``ppo.snapshot_every`` (batches
+    between snapshots, before code that counts them as ``ppo.snapshots``) becomes that count."""
+    ppo = dict(data.get("ppo") or {})
+    if "snapshot_every" in ppo:
+        every = int(ppo.pop("snapshot_every"))
+        defaults = PPOSection()
+        batches = -(-int(ppo.get("total_frames", defaults.total_frames))
+                    // int(ppo.get("frames_per_batch", defaults.frames_per_batch)))
+        ppo["snapshots"] = -(-batches // every) if every > 0 else 0
+        data = {**data, "ppo": ppo}
+    return data
 
 
 def make_config(preset: str = "default", overrides: list[str] | None = None, **env: Any) -> TrainConfig:
@@ -273,9 +292,9 @@ def validate(cfg: TrainConfig) -> None:
     if cfg.ppo.lr_schedule != "constant" and cfg.ppo.adaptive_lr:
         raise S2RError("ppo.adaptive_lr and ppo.lr_schedule both set the actor's learning rate; use one "
                        "(ppo.adaptive_lr=false, or ppo.lr_schedule=constant).")
-    if cfg.ppo.snapshot_every < 0:
-        raise S2RError(f"ppo.snapshot_every counts PPO batches between policy snapshots and must be >= 0 "
-                       f"(0 = keep only the last batch's policy), got {cfg.ppo.snapshot_every}.")
+    if cfg.ppo.snapshots < 0:
+        raise S2RError(f"ppo.snapshots counts the policy snapshots PPO keeps for the select stage and must be "
+                       f">= 0 (0 = keep only the last batch's policy), got {cfg.ppo.snapshots}.")
     if cfg.ppo.group_size < 1:
         raise S2RError(f"ppo.group_size must be >= 1 (1 = off), got {cfg.ppo.group_size}.")
     if cfg.ppo.frames_per_batch % cfg.ppo.minibatch:

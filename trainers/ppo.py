@@ -295,6 +295,16 @@ def bc_weight(cfg, frames: int) -> float:
     return cfg.bc_coef * max(0.0, 1.0 - frames / cfg.bc_decay_frames)
 
 
+def snapshot_interval(cfg) -> int:
+    """Batches between policy snapshots: ``cfg.snapshots`` evenly spaced over PPO's batches, the
+    last one a snapshot too (0: none)."""
+    if cfg.snapshots <= 0:
+        return 0
+    from s2r.trainers.config import ppo_batches
+
+    return -(-ppo_batches(cfg) // cfg.snapshots)
+
+
 def lr_factor(cfg, frames: int) -> float:
     """The share of its configured rate each policy parameter group trains at after ``frames`` env
     steps (``ppo.lr_schedule``); a function of the frames done, so a resumed run continues it."""
@@ -310,8 +320,8 @@ def train_ppo(policy: nn.Module, cfg, env_cfg: dict[str, Any], tasks: list[str],
               compensate_latency: bool = False) -> nn.Module:
     """Fine-tune ``policy`` (in place) with PPO; resumes from ``ckpt_path``. Returns the policy.
     ``execute``: chunk actions per decision (the evaluation's ``execute_steps`` for PPO).
-    ``snapshot(batches, policy)`` is called every ``cfg.snapshot_every`` batches (never at 0) and after
-    the last one, before that batch's checkpoint, so a resumed run never misses a snapshot.
+    ``snapshot(batches, policy)`` is called every ``snapshot_interval(cfg)`` batches (never at 0) and
+    after the last one, before that batch's checkpoint, so a resumed run never misses a snapshot.
     ``compensate_latency``: each decision's actions start at the told latency's index of the chunk,
     as the evaluation executes them (``eval.compensate_latency``)."""
     from torchrl.collectors import MultiSyncCollector
@@ -370,6 +380,7 @@ def train_ppo(policy: nn.Module, cfg, env_cfg: dict[str, Any], tasks: list[str],
                                  "time_left" in ckeys, cfg.reward_scale)
                for i in range(cfg.workers)]
     remaining = cfg.total_frames - frames
+    every = snapshot_interval(cfg)
     # the collector counts decisions; budgets are env steps (exact: episodes end on the time
     # limit, EPISODE_STEPS a multiple of k, unless a task's fail ends one inside a chunk)
     from torchrl.weight_update import SharedMemWeightSyncScheme
@@ -414,7 +425,7 @@ def train_ppo(policy: nn.Module, cfg, env_cfg: dict[str, Any], tasks: list[str],
             bar.set_postfix(reward=f"{stats['reward_mean']:.3f}", success=f"{stats['success_rate']:.2f}",
                             fps=f"{stats['env_steps_per_s']:.1f}")
             last = frames >= cfg.total_frames
-            if snapshot is not None and cfg.snapshot_every and (last or batches % cfg.snapshot_every == 0):
+            if snapshot is not None and every and (last or batches % every == 0):
                 snapshot(batches, policy)
             if batches % cfg.ckpt_every == 0 or last:
                 save_torch_atomic({"stage": "ppo", "frames": frames, "batches": batches,

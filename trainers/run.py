@@ -5,7 +5,7 @@
         progress.json          finished stages (a resumed run skips them)
         demos.json             which demonstration datasets were used
         checkpoints/           bc_last.pt / ppo_last.pt (training state, atomic), bc.pt / ppo.pt (final;
-                               with ppo.snapshot_every, ppo.pt is the snapshot in ppo_snapshots/ best
+                               with ppo.snapshots, ppo.pt is the snapshot in ppo_snapshots/ best
                                on validation seeds)
         metrics.csv, tb/       metrics (long CSV) and TensorBoard events
         eval/                  per (stage, task, level) results, eval.csv / eval.md tables
@@ -31,7 +31,7 @@ import torch
 from s2r.config import load, save, to_dict
 from s2r.errors import S2RError
 from s2r.io import load_torch, save_torch_atomic, write_json_atomic, write_text_atomic
-from s2r.trainers.config import TrainConfig
+from s2r.trainers.config import TrainConfig, migrate_run_config
 
 STAGES = ["demos", "bc", "eval_bc", "ppo", "select", "eval_ppo", "report"]
 
@@ -55,7 +55,7 @@ def load_run_config(run_dir: str | os.PathLike) -> TrainConfig:
     if not (run_dir / "config.yaml").is_file():
         raise S2RError(f"{str(run_dir)!r} is not a run directory (no config.yaml). "
                        "Pass a folder made by `s2r train`, e.g. runs/20260101-120000-PickCube-panda.")
-    return load(TrainConfig, run_dir / "config.yaml")
+    return load(TrainConfig, run_dir / "config.yaml", migrate=migrate_run_config)
 
 
 class Progress:
@@ -394,7 +394,7 @@ def stage_select(cfg: TrainConfig, run_dir: Path, progress: bool) -> dict[str, A
     stages = {"bc": summaries["bc"], "ppo": snaps[pick]}
     sel = {"chosen": choose(stages), "levels": levels, "episodes": cfg.eval.select_episodes,
            "seed_offset": cfg.eval.select_seed_offset, "stages": stages}
-    if pick != "ppo":  # snapshots were kept (ppo.snapshot_every)
+    if pick != "ppo":  # snapshots were kept (ppo.snapshots)
         sel.update(ppo_snapshot=pick, snapshots=snaps)
     write_json_atomic(run_dir / SELECTION_FILE, sel)
     which = f"PPO's result: snapshot {pick} of {len(snaps)}; " if pick != "ppo" else ""

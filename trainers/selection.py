@@ -1,7 +1,7 @@
 """Which finished policy a run ships: imitation or PPO, chosen on validation seeds.
 
-With ``ppo.snapshot_every`` > 0 PPO keeps a snapshot of the policy every that many batches and
-after its last one (``checkpoints/ppo_snapshots/bNNNN.pt``; otherwise its last batch's ``ppo.pt`` is
+With ``ppo.snapshots`` > 0 PPO keeps that many snapshots of the policy, evenly spaced, the last
+batch's among them (``checkpoints/ppo_snapshots/bNNNN.pt``; otherwise its last batch's ``ppo.pt`` is
 the only one). After PPO, imitation and every snapshot run on ``eval.select_episodes`` validation
 seeds per task at each validation level (``eval.select_levels``; by default PPO's condition and
 the training level, e.g. L2+actuation and L2), from ``eval.select_seed_offset``, disjoint from the
