@@ -157,7 +157,7 @@ def test_ppo_smoke_collects_updates_and_checkpoints(tmp_path):
 
     pol = tiny_policy()
     before = {k: v.clone() for k, v in pol.state_dict().items()}
-    cfg = smoke_ppo(adaptive_lr=True, snapshots=2)
+    cfg = smoke_ppo(adaptive_lr=True, lr_schedule="constant", snapshots=2)
     logged, snaps = [], []
     ckpt = tmp_path / "ppo_last.pt"
     # collected under actuation randomization (latency + action noise), as ppo.transfer=actuation does

@@ -115,9 +115,12 @@ class PPOSection:
     adaptive_lr: bool = False            # True: after each batch the actor's lr is divided by 1.5 if the batch
                                          # moved KL above 2 x target_kl, multiplied by 1.5 below half of it
                                          # (off: it tied imitation, runs R1 and R2 in docs/training.md)
-    lr_schedule: str = "constant"        # "linear": the policy's learning rates (actor, latency, points; not the
-                                         # critic's) fall linearly to 0 at total_frames, so late batches move the
-                                         # policy less (the KL stop caps a batch's move, not where the moves lead)
+    lr_schedule: str = "linear"          # the policy's learning rates (actor, latency, points; not the critic's)
+                                         # fall linearly to 0 at total_frames, so late batches move the policy less.
+                                         # From one imitation checkpoint the three snapshots scored 78.5 / 79.5 /
+                                         # 81.5 % on validation (constant: 80.0 / 75.0 / 67.5 %) and L2+actuation rose
+                                         # 75.0 -> 79.2 % on held-out seeds (p = 0.02; constant 76.6 %, p = 0.37);
+                                         # "constant" keeps ppo.lr throughout (docs/training.md)
     lr_min: float = 1e-7                 # bounds of the adaptive actor lr
     lr_max: float = 3e-4
     critic_time: bool = False            # True: the critic reads the share of the episode left and an episode's
