@@ -221,9 +221,8 @@ def migrate_run_config(data: dict[str, Any]) -> dict[str, Any]:
     ppo = dict(data.get("ppo") or {})
     if "snapshot_every" in ppo:
         every = int(ppo.pop("snapshot_every"))
-        defaults = PPOSection()
-        batches = -(-int(ppo.get("total_frames", defaults.total_frames))
-                    // int(ppo.get("frames_per_batch", defaults.frames_per_batch)))
+        budget = {k: int(ppo[k]) for k in ("total_frames", "frames_per_batch") if k in ppo}
+        batches = ppo_batches(dataclasses.replace(PPOSection(), **budget))
         ppo["snapshots"] = -(-batches // every) if every > 0 else 0
         data = {**data, "ppo": ppo}
     return data

@@ -360,7 +360,8 @@ def train_ppo(policy: nn.Module, cfg, env_cfg: dict[str, Any], tasks: list[str],
     if point_params:
         groups.append({"params": [p for p in policy.parameters() if p in point_params], "lr": cfg.points_lr})
     opt = torch.optim.AdamW(groups, weight_decay=0.0)
-    base_lrs = [g["lr"] for g in groups]  # ppo.lr_schedule scales these (the critic's, group 1, stays)
+    base_lrs = [g["lr"] for g in groups]  # ppo.lr_schedule scales these, all but the critic's
+    critic_group = 1
     frames, batches = 0, 0
     if ck is not None:
         actor.load_state_dict(ck["actor"])
@@ -410,7 +411,7 @@ def train_ppo(policy: nn.Module, cfg, env_cfg: dict[str, Any], tasks: list[str],
             batches += 1
             if cfg.lr_schedule != "constant":
                 for i, g in enumerate(opt.param_groups):
-                    g["lr"] = base_lrs[i] if i == 1 else base_lrs[i] * lr_factor(cfg, frames - n)
+                    g["lr"] = base_lrs[i] * (1.0 if i == critic_group else lr_factor(cfg, frames - n))
             stats = _update(data, actor_mean, critic, reference, loss_mod, gae, opt, cfg,
                             critic_only=batches <= cfg.critic_warmup_batches, bc_w=bc_weight(cfg, frames - n),
                             minibatch=max(1, cfg.minibatch // k), execute=k,
