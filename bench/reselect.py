@@ -17,7 +17,7 @@ def main(argv: list[str] | None = None) -> int:
     from s2r.config import apply_overrides
     from s2r.errors import S2RError
     from s2r.trainers.config import validate
-    from s2r.trainers.run import load_run_config, stage_select
+    from s2r.trainers.run import load_run_config, ppo_snapshots, stage_select
     from s2r.trainers.selection import selection_markdown
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -28,8 +28,8 @@ def main(argv: list[str] | None = None) -> int:
     try:
         cfg = apply_overrides(load_run_config(a.run), a.overrides)
         validate(cfg)
-        if not (a.run / "checkpoints" / "bc.pt").is_file() or not (
-                (a.run / "checkpoints" / "ppo_snapshots").is_dir() or (a.run / "checkpoints" / "ppo.pt").is_file()):
+        if not (a.run / "checkpoints" / "bc.pt").is_file() or not all(
+                p.is_file() for p in ppo_snapshots(a.run).values()):
             raise S2RError(f"{a.run}: no finished imitation and PPO policies (checkpoints/bc.pt, "
                            "checkpoints/ppo_snapshots/ or ppo.pt); finish the run with s2r train --resume first.")
     except S2RError as e:
