@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import concurrent.futures as cf
 import multiprocessing as mp
+from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable
@@ -201,13 +202,38 @@ def evaluate_policy(policy: torch.nn.Module, policy_name: str, *, tasks: list[st
     return results
 
 
+_POOL: dict[int, cf.ProcessPoolExecutor] = {}
+
+
+def worker_pool(workers: int) -> cf.ProcessPoolExecutor:
+    """The driver's pool of ``workers`` spawned evaluation processes, kept between evaluations.
+    Why: a worker's start-up (importing torch and ManiSkill, ~4.5 CPU-s) is most of a small
+    evaluation's cost, and a training run evaluates many times (imitation, every selection
+    candidate at every validation level, PPO), so the workers are started once per run."""
+    pool = _POOL.get(workers)
+    if pool is None:
+        for old in _POOL.values():
+            old.shutdown(wait=False, cancel_futures=True)
+        _POOL.clear()
+        pool = _POOL[workers] = cf.ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn"))
+    return pool
+
+
 def _local_jobs(jobs: list[EvalJob], workers: int):
-    """(job, its results) as each finishes, on ``workers`` spawned processes."""
-    ctx = mp.get_context("spawn")
-    with cf.ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
-        futs = {pool.submit(_run_job, j): j for j in jobs}
+    """(job, its results) as each finishes, on the driver's ``workers`` worker processes; jobs not
+    yet started are cancelled if the caller stops early, and a pool whose worker died is replaced
+    on the next call."""
+    pool = worker_pool(workers)
+    futs = {pool.submit(_run_job, j): j for j in jobs}
+    try:
         for fut in cf.as_completed(futs):
             yield futs[fut], fut.result()
+    except BrokenProcessPool:
+        _POOL.pop(workers, None)
+        raise
+    finally:
+        for fut in futs:
+            fut.cancel()
 
 
 def _ray_jobs(jobs: list[EvalJob], address: str):
