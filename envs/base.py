@@ -443,6 +443,13 @@ class S2RTabletopEnv(BaseEnv):
     def _physics_objects(self) -> list[Any]:
         return []
 
+    def is_grasping(self, obj) -> torch.Tensor:
+        """The agent's grasp test, false on an episode's reset observation. Why: the test reads the
+        contact forces of the last physics step, which at reset belong to the previous episode, so
+        an episode would otherwise start "grasped" or not depending on what the env played before
+        (and the same seed would record differently on a fresh env and on a used one)."""
+        return self.agent.is_grasping(obj) & (self.elapsed_steps > 0)
+
     def privileged(self, info: dict) -> torch.Tensor:
         """Simulator state for experts / critic: ``PRIVILEGED_LAYOUT.join(privileged_fields(info))``."""
         return self.PRIVILEGED_LAYOUT.join(self.privileged_fields(info))

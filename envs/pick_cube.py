@@ -56,7 +56,7 @@ class PickCubeEnv(S2RTabletopEnv):
         placed = torch.linalg.norm(self.goal_site.p - self.pose_of(self.cube).p, axis=1) <= self.GOAL_THRESH
         static = torch.max(torch.abs(self.arm_qvel()), 1)[0] <= 0.2
         return {"success": placed & static, "is_obj_placed": placed, "is_robot_static": static,
-                "is_grasped": self.agent.is_grasping(self.cube)}
+                "is_grasped": self.is_grasping(self.cube)}
 
     def privileged_fields(self, info: dict) -> dict[str, torch.Tensor]:
         cube, goal, tcp = self.pose_of(self.cube), self.goal_site.p, self.pose_of(self.agent.tcp).p

@@ -66,7 +66,7 @@ class PlaceCubeEnv(S2RTabletopEnv):
         off = self.pose_of(self.cube).p - self.region.p
         inside = (off[:, 0].abs() <= self.region_half) & (off[:, 1].abs() <= self.region_half)
         on_table = (self.pose_of(self.cube).p[:, 2] - self.cube_half).abs() <= 0.005
-        grasped = self.agent.is_grasping(self.cube)
+        grasped = self.is_grasping(self.cube)
         static = self.cube.is_static(lin_thresh=1e-2, ang_thresh=0.5)
         placed = inside & on_table
         return {"success": placed & ~grasped & static, "is_obj_placed": placed,

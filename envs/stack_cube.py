@@ -65,7 +65,7 @@ class StackCubeEnv(S2RTabletopEnv):
         z_ok = torch.abs(off[:, 2] - 2 * h) <= 0.005
         on = xy_ok & z_ok
         static = self.cubeA.is_static(lin_thresh=1e-2, ang_thresh=0.5)
-        grasped = self.agent.is_grasping(self.cubeA)
+        grasped = self.is_grasping(self.cubeA)
         return {"success": on & static & ~grasped, "is_cubeA_on_cubeB": on,
                 "is_cubeA_static": static, "is_grasped": grasped}
 

@@ -116,3 +116,30 @@ def test_a_recording_that_kept_nothing_leaves_no_dataset(small_dataset, tmp_path
     kept = shutil.copytree(small_dataset.root, tmp_path / "kept")
     _remove_if_empty(kept)
     assert len(DemoDataset.open(kept, verify=True)) == 3
+
+
+def _flat(tree, prefix=""):
+    if isinstance(tree, dict):
+        for k in sorted(tree):
+            yield from _flat(tree[k], f"{prefix}/{k}")
+    else:
+        yield prefix, tree
+
+
+def test_an_episode_does_not_depend_on_what_the_env_played_before():
+    """A seed records the same episode on a fresh env and on one that has just played it (the
+    grasp flag at reset once read the previous episode's contacts): what lets a worker restarted
+    after a crash re-record its seeds exactly."""
+    import numpy as np
+
+    from s2r.trainers.demos import EpisodePlayer
+
+    player = EpisodePlayer(DemoConfig(task="PickCube", robot="panda", cameras="front", rand="L0", n=1,
+                                      image_size=(16, 16)))
+    try:
+        first, again = dict(_flat(player.play(0)[1])), dict(_flat(player.play(0)[1]))
+    finally:
+        player.env.close()
+    assert first.keys() == again.keys()
+    for key in first:
+        np.testing.assert_array_equal(first[key], again[key], err_msg=key)

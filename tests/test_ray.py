@@ -187,11 +187,7 @@ def test_a_demo_actor_killed_mid_recording_is_restarted_each_seed_once(cluster, 
     seeds = [e["seed"] for e in _index(ds)]
     assert len(seeds) == len(set(seeds)) == DEMOS
     assert not list((Path(ds.root) / "episodes").glob(".tmp-*"))   # nothing staged left behind
-    differ = [a["seed"] for a, b in zip(_index(ds), _index(local_demos)) if a != b]
-    if differ:
-        # Known defect (issue 32's note): now and then an episode recorded around the kill differs
-        # from the local one (checksums); complete and each seed once holds every time.
-        pytest.xfail(f"episodes of seeds {differ} differ from the local recording after the kill")
+    assert _index(ds) == _index(local_demos)   # a restarted actor re-records its seeds exactly
 
 
 def test_ray_flag_values_are_checked():
