@@ -31,8 +31,8 @@ def main() -> None:
     print(f"truth: latency {truth.latency_steps} steps ({truth.latency_steps * 0.05:.2f} s), stiffness "
           f"x{truth.stiffness_scale}, damping x{truth.damping_scale}, noise {truth.noise}\n")
     print("| robot | log s | seed | latency s (arm median) | stiffness x | damping x | d/k vs truth | "
-          "RMS before mrad | RMS after mrad | fit s | replays |")
-    print("|---|---|---|---|---|---|---|---|---|---|---|")
+          "stiffness fitting as well (truth in?) | RMS before mrad | RMS after mrad | fit s | replays |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|")
     with tempfile.TemporaryDirectory() as tmp:
         for robot in a.robots:
             rep = sysid.Replayer(robot)  # one simulator per robot, as a user's repeated fits would
@@ -46,9 +46,13 @@ def main() -> None:
                         arm = res.arm_mask()
                         ks, kd = float(np.median(res.stiffness_scale[arm])), float(np.median(res.damping_scale[arm]))
                         ratio = (kd / ks) / (truth.damping_scale / truth.stiffness_scale)
+                        k_lo = ks * float(np.median(res.level_low[arm]))
+                        k_hi = ks * float(np.median(res.level_high[arm]))
+                        inside = "yes" if k_lo <= truth.stiffness_scale <= k_hi else "no"
                         print(f"| {robot} | {seconds:g} | {seed} | {np.median(res.latency_s[arm]):.3f} | "
                               f"{ks:.3f} ± {np.median(res.stiffness_scale_std[arm]):.3f} | "
                               f"{kd:.3f} ± {np.median(res.damping_scale_std[arm]):.3f} | {ratio:.3f} | "
+                              f"{k_lo:.2f}-{k_hi:.2f} ({inside}) | "
                               f"{1e3 * np.mean(res.rms_before[arm]):.1f} | {1e3 * np.mean(res.rms_after[arm]):.2f} | "
                               f"{res.fit_seconds:.1f} | {res.rollouts} |", flush=True)
             finally:

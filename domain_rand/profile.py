@@ -133,7 +133,9 @@ def save_profile(profile: TransferProfile, path: str | os.PathLike) -> Path:
 def profile_from_fit(fit: Any, spread: float = 0.1, latency_spread: int = 1) -> TransferProfile:
     """The profile centred on a :class:`~s2r.domain_rand.sysid.SysIdResult`: the arm joints'
     median latency in whole control steps ± ``latency_spread``, their gain scales ± ``spread``
-    (relative) or ± 2 bootstrap std, whichever is wider."""
+    (relative) or ± 2 bootstrap std, whichever is wider, widened to the gain level that fits the
+    log as well (``level_low`` .. ``level_high``: a log that does not pin the level down gives a
+    range that says so)."""
     import numpy as np
 
     arm = fit.arm_mask()
@@ -147,7 +149,11 @@ def profile_from_fit(fit: Any, spread: float = 0.1, latency_spread: int = 1) -> 
         v = float(np.median(val[arm]))
         s = float(np.nan_to_num(np.median(std[arm]), nan=0.0))
         half = max(spread * v, 2 * s)
-        rows[f"transfer.{key}"] = (round(max(v - half, 0.05 * v), 4), round(v + half, 4))
+        lo, hi = max(v - half, 0.05 * v), v + half
+        if getattr(fit, "level_low", None) is not None:
+            lo = min(lo, v * float(np.median(fit.level_low[arm])))
+            hi = max(hi, v * float(np.median(fit.level_high[arm])))
+        rows[f"transfer.{key}"] = (round(lo, 4), round(hi, 4))
         fitted[key], fitted[f"{key}_std"] = round(v, 4), round(s, 4)
     if fit.gripper:
         g = ~arm

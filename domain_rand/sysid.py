@@ -389,6 +389,45 @@ def fit(model: Model, windows: Sequence[int], candidates: Sequence[int], start: 
     return min(fits, key=lambda f: f[1])[0]
 
 
+LEVEL_FACTORS = tuple(np.geomspace(0.5, 2.0, 13))  # both gains of a group times these, their ratio held
+# Levels whose cost is within this fraction of the fit's are told apart no better than the
+# simulator matches itself: on the known-answer logs the truth's cost is up to 0.1 % above the fit's.
+LEVEL_TOLERANCE = 0.01
+
+
+def level_range(model: Model, p: Params, windows: Sequence[int], factors: Sequence[float] = LEVEL_FACTORS,
+                tol: float = LEVEL_TOLERANCE) -> tuple[np.ndarray, np.ndarray]:
+    """Per joint, the (low, high) factor on its group's stiffness and damping together (their ratio
+    held, latency held) over which the squared error of the group's joints stays within ``tol`` of
+    the fit's: the gains' level the log allows (at ``factors``' ends, the range may be wider). Why:
+    a log pins down the damping/stiffness ratio (the drive's time constant), but the level shows
+    only where the force limit saturates, so on a log with few such moves the error is flat along
+    it; the bootstrap, whose refits start at the fit, does not show that (docs/sysid.md)."""
+    g = model.groups
+    ng = int(g.max()) + 1
+    costs = []
+    for f in factors:
+        r = model.residuals(Params(p.latency, p.ks * f, p.kd * f), windows)
+        per_joint = np.array([float(np.sum(x ** 2)) for x in r])
+        costs.append([per_joint[g == k].sum() for k in range(ng)])
+    costs = np.asarray(costs)
+    base = np.array([float(np.sum(x ** 2)) for x in model.residuals(p, windows)])
+    fs = np.asarray(factors, dtype=np.float64)
+    lo, hi = np.ones(ng), np.ones(ng)
+    for k in range(ng):
+        ok = costs[:, k] <= (1 + tol) * base[g == k].sum()
+        below, above = np.nonzero(fs < 1)[0][::-1], np.nonzero(fs > 1)[0]
+        for i in below:  # the contiguous run of allowed levels on each side of the fit
+            if not ok[i]:
+                break
+            lo[k] = fs[i]
+        for i in above:
+            if not ok[i]:
+                break
+            hi[k] = fs[i]
+    return lo[g], hi[g]
+
+
 # ------------------------------------------------------------------------------ the whole run
 @dataclass
 class SysIdResult:
@@ -407,6 +446,9 @@ class SysIdResult:
     fit_seconds: float
     rollouts: int
     gripper: list[str] = field(default_factory=list)
+    # per joint, the factor range on both gains (ratio held) that fits the log as well (level_range)
+    level_low: np.ndarray | None = None
+    level_high: np.ndarray | None = None
 
     @property
     def latency_steps(self) -> np.ndarray:
@@ -427,18 +469,28 @@ class SysIdResult:
                        "damping_scale_std": float(self.damping_scale_std[i]),
                        "rms_before_rad": float(self.rms_before[i]), "rms_after_rad": float(self.rms_after[i]),
                        "gripper": n in self.gripper}
+            if self.level_low is not None:
+                rows[n]["gain_level_range"] = [float(self.level_low[i]), float(self.level_high[i])]
         return {"robot": self.robot, "joints": rows, "windows": self.windows, "log_seconds": self.log_seconds,
                 "fit_seconds": self.fit_seconds, "rollouts": self.rollouts}
 
+    def _level(self, i: int) -> str:
+        if self.level_low is None:
+            return "-"
+        lo, hi = self.level_low[i], self.level_high[i]
+        # at the searched factors' ends the range may go on
+        return f"x{'≤' if lo <= LEVEL_FACTORS[0] else ''}{lo:.2f} .. x{'≥' if hi >= LEVEL_FACTORS[-1] else ''}{hi:.2f}"
+
     def table(self) -> str:
-        head = ("| joint | latency s | steps (20 Hz) | stiffness x | damping x | RMS before rad | RMS after rad |\n"
-                "|---|---|---|---|---|---|---|")
+        head = ("| joint | latency s | steps (20 Hz) | stiffness x | damping x | gain level fitting as well | "
+                "RMS before rad | RMS after rad |\n|---|---|---|---|---|---|---|---|")
         lines = [head]
         for i, n in enumerate(self.joints):
             lines.append(f"| {n}{' (gripper)' if n in self.gripper else ''} | {self.latency_s[i]:.3f} ± "
                          f"{self.latency_s_std[i]:.3f} | {self.latency_steps[i]} | {self.stiffness_scale[i]:.3f} ± "
                          f"{self.stiffness_scale_std[i]:.3f} | {self.damping_scale[i]:.3f} ± "
-                         f"{self.damping_scale_std[i]:.3f} | {self.rms_before[i]:.4f} | {self.rms_after[i]:.4f} |")
+                         f"{self.damping_scale_std[i]:.3f} | {self._level(i)} | {self.rms_before[i]:.4f} | "
+                         f"{self.rms_after[i]:.4f} |")
         return "\n".join(lines)
 
 
@@ -473,6 +525,7 @@ def identify(paths: Sequence[str | os.PathLike], robot: str, jmap: JointMap | No
         before = rms(model.residuals(nominal, all_w))
         best = fit(model, all_w, candidates)
         after = rms(model.residuals(best, all_w))
+        level_low, level_high = level_range(model, best, all_w)
         rng = np.random.default_rng(seed)
         reps = [fit(model, list(rng.integers(0, len(windows), len(windows))), candidates, start=best)
                 for _ in range(bootstrap)]
@@ -484,7 +537,7 @@ def identify(paths: Sequence[str | os.PathLike], robot: str, jmap: JointMap | No
             robot, fitted, best.latency * SIM_DT, best.ks, best.kd,
             std(lambda r: r.latency * SIM_DT), std(lambda r: r.ks), std(lambda r: r.kd), before, after,
             len(windows), float(sum(w.n for w in windows) * SIM_DT), time.perf_counter() - t_start,
-            model.rollouts, [n for n in fitted if n in rep.gripper])
+            model.rollouts, [n for n in fitted if n in rep.gripper], level_low, level_high)
         return res, model, best
     finally:
         if own:

@@ -148,7 +148,13 @@ def test_known_answer_recovery(tmp_path):
     ratio = res.damping_scale[arm] / res.stiffness_scale[arm]
     assert np.all(np.abs(ratio / (truth.damping_scale / truth.stiffness_scale) - 1) < 0.1)
     assert np.all(res.rms_after < res.rms_before / 5)
+    # the gain level that fits as well brackets the truth, and the profile's ranges cover it
+    assert np.all(res.level_low[arm] <= 1.0) and np.all(res.level_high[arm] >= 1.0)
+    assert np.all(res.stiffness_scale[arm] * res.level_low[arm] <= truth.stiffness_scale * 1.05)
+    assert np.all(res.stiffness_scale[arm] * res.level_high[arm] >= truth.stiffness_scale * 0.95)
     prof = profile_from_fit(res)
+    k_lo, k_hi = prof.ranges["transfer.stiffness_scale"]
+    assert k_lo <= truth.stiffness_scale <= k_hi
     lo, hi = prof.ranges["transfer.action_latency"]
     assert lo <= truth.latency_steps <= hi
     png = sysid.plot(model, best, tmp_path / "fit.png")
