@@ -4,16 +4,16 @@ and the peak memory of a worker.
 
     python bench/ray_scaling.py [-n 8] [--rounds 1] [--cameras front] [--size 64] [--ray local]
 
-Figures: episodes/s seen by the driver (process or Ray worker start, env creation, the episodes,
-results back), the job time inside the workers, Ray's overhead per episode against the local
-run with as many workers, the 2-worker speed-up, ``ray.put`` of the policy's weights and their
-first use on a warm worker (fetch + load_state_dict), and the peak RSS per worker.
+Figures: episodes/s seen by the driver on warm workers (a warm-up job per worker first, as a
+run's evaluations reuse their workers: env creation, the episodes, results back), the job time
+and CPU time inside the workers (CPU s per episode and the cores the workers kept busy: one worker
+busier than one core cannot double on a machine of two), Ray's overhead per episode against the
+local run with as many workers, the 2-worker speed-up, ``ray.put`` of the policy's weights and
+their first use on a warm worker (fetch + load_state_dict), and the peak RSS per worker.
 """
 from __future__ import annotations
 
 import argparse
-import concurrent.futures as cf
-import multiprocessing as mp
 import resource
 import time
 from pathlib import Path
@@ -48,17 +48,20 @@ def jobs_for(policy: torch.nn.Module, episodes: int, workers: int, cameras: str,
 
 
 def measured_job(job: EvalJob) -> dict:
-    """``play_job`` with its wall time and the worker's peak RSS (MiB)."""
-    t0 = time.time()
+    """``play_job`` with its wall time, the CPU time of the worker's process (every thread: the
+    simulator's, the renderer's, torch's) and the worker's peak RSS (MiB)."""
+    t0, c0 = time.time(), time.process_time()
     rows = [r for r, _ in play_job(job)]
-    return {"rows": rows, "job_s": time.time() - t0,
+    return {"rows": rows, "job_s": time.time() - t0, "cpu_s": time.process_time() - c0,
             "rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}
 
 
 def run_local(jobs: list[EvalJob]) -> tuple[float, list[dict]]:
+    """On the pool ``evaluate_policy`` uses (kept between evaluations, so warm after the first)."""
+    from s2r.trainers.evaluate import worker_pool
+
     t0 = time.time()
-    with cf.ProcessPoolExecutor(max_workers=len(jobs), mp_context=mp.get_context("spawn")) as pool:
-        out = list(pool.map(measured_job, jobs))
+    out = list(worker_pool(len(jobs)).map(measured_job, jobs))
     return time.time() - t0, out
 
 
@@ -123,22 +126,29 @@ def main() -> None:
           f"4 actions per chunk")
     import statistics
 
-    settings = [(b, run, w) for b, run in (("local", run_local), ("ray", run_ray)) for w in (1, 2)]
-    runs: dict[tuple[str, int], list[tuple[float, float, float]]] = {}
+    backends = (("local", run_local), ("ray", run_ray))
+    runs: dict[tuple[str, int], list[tuple[float, float, float, float]]] = {}
     results = {}
-    for _ in range(max(1, a.rounds)):
-        for backend, run, workers in settings:
-            wall, out = run(jobs_for(policy, a.n, workers, a.cameras, a.size))
-            results[backend, workers] = sorted((r["seed"], r["success_once"], r["return"])
-                                               for o in out for r in o["rows"])
-            runs.setdefault((backend, workers), []).append(
-                (wall, max(o["job_s"] for o in out), max(o["rss_mb"] for o in out)))
-    rows = [(b, w, statistics.median(r[0] for r in rs), statistics.median(r[1] for r in rs), max(r[2] for r in rs))
+    for workers in (1, 2):  # the local pool keeps one size at a time: all of a size's runs together
+        for backend, run in backends:  # warm-up, not counted: worker start and imports, as once per run
+            run(jobs_for(policy, workers, workers, a.cameras, a.size))
+        for _ in range(max(1, a.rounds)):
+            for backend, run in backends:
+                wall, out = run(jobs_for(policy, a.n, workers, a.cameras, a.size))
+                results[backend, workers] = sorted((r["seed"], r["success_once"], r["return"])
+                                                   for o in out for r in o["rows"])
+                runs.setdefault((backend, workers), []).append(
+                    (wall, max(o["job_s"] for o in out), sum(o["cpu_s"] for o in out), max(o["rss_mb"] for o in out)))
+    med = statistics.median
+    rows = [(b, w, med(r[0] for r in rs), med(r[1] for r in rs), med(r[2] for r in rs), max(r[3] for r in rs))
             for (b, w), rs in runs.items()]
-    print("| backend | workers | wall s | episodes/s | slowest job s (in the worker) | peak RSS per worker MiB |")
-    print("|---|---|---|---|---|---|")
-    for backend, workers, wall, job_s, rss in rows:
-        print(f"| {backend} | {workers} | {wall:.1f} | {a.n / wall:.3f} | {job_s:.1f} | {rss:.0f} |")
+    print("| backend | workers | wall s | episodes/s | slowest job s (in the worker) | worker CPU s per episode | "
+          "cores busy in workers | peak RSS per worker MiB |")
+    print("|---|---|---|---|---|---|---|---|")
+    for backend, workers, wall, job_s, cpu_s, rss in rows:
+        print(f"| {backend} | {workers} | {wall:.1f} | {a.n / wall:.3f} | {job_s:.1f} | {cpu_s / a.n:.2f} | "
+              f"{cpu_s / wall:.2f} | {rss:.0f} |")
+    by = {(b, w): wall for b, w, wall, _, _, _ in rows}
     by = {(b, w): wall for b, w, wall, _, _ in rows}
     for w in (1, 2):
         print(f"Ray overhead, {w} worker(s): {(by['ray', w] - by['local', w]) / a.n:+.2f} s per episode "

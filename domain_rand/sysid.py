@@ -390,8 +390,9 @@ def fit(model: Model, windows: Sequence[int], candidates: Sequence[int], start: 
 
 
 LEVEL_FACTORS = tuple(np.geomspace(0.5, 2.0, 13))  # both gains of a group times these, their ratio held
-# Levels whose cost is within this fraction of the fit's are told apart no better than the
-# simulator matches itself: on the known-answer logs the truth's cost is up to 0.1 % above the fit's.
+# Levels whose squared error is within this fraction of the fit's fit the log as well: on a
+# known-answer WidowX log whose level the fit missed by 40 %, the truth's error was 0.1 % above the
+# fit's, and levels from x0.57 to x1.0 of the truth all within 1 % (docs/sysid.md).
 LEVEL_TOLERANCE = 0.01
 
 

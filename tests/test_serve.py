@@ -19,7 +19,9 @@ import torch
 
 from s2r.cli import main
 from s2r.errors import S2RError
+from s2r.export import closed_loop
 from s2r.export.client import PolicyClient
+from s2r.export.closed_loop import ArtifactPolicy, in_process
 from s2r.export.protocol import PROTOCOL, pack, unpack
 from s2r.export.runtime import ExportedPolicy
 from s2r.export.serve import PolicyServer
@@ -69,43 +71,10 @@ def wire_obs(env_obs: dict, cameras: list[str], instruction: str) -> dict:
             "extrinsic": {c: cams[c]["extrinsic"] for c in cameras}}
 
 
-class ArtifactPolicy:
-    """``run_episode``'s policy interface (``config``, ``act_chunk``) over an exported artifact:
-    ``call(batch, instruction)`` returns the n_execute actions of one query. ``lang`` is the
-    episode's instruction hook (the artifact embeds instructions itself, so it keeps the text)."""
-
-    def __init__(self, call, cameras: list[str]) -> None:
-        self.call, self.config = call, SimpleNamespace(cameras=cameras, use_depth=False)
-        self.chunks: list[np.ndarray] = []
-
-    def lang(self, text: str) -> torch.Tensor:
-        self.instruction = text
-        return torch.zeros(384)
-
-    def act_chunk(self, batch: dict) -> torch.Tensor:
-        actions = np.asarray(self.call(batch, self.instruction), np.float32)
-        self.chunks.append(actions)
-        return torch.from_numpy(actions)[None]
-
-
-def in_process(policy: ExportedPolicy):
-    def call(batch, text):
-        return policy(batch["rgb"].numpy(), batch["proprio"].numpy(),
-                      np.asarray([policy.instruction_index(text)], np.int64),
-                      batch["intrinsic"].numpy(), batch["extrinsic"].numpy())[0]
-    return call
-
-
 def through(client: PolicyClient, cameras: list[str]):
-    def call(batch, text):
-        obs = {"images": {c: batch["rgb"][0, i].numpy() for i, c in enumerate(cameras)},
-               "proprio": batch["proprio"][0].numpy(), "instruction": text,
-               "intrinsic": {c: batch["intrinsic"][0, i].numpy() for i, c in enumerate(cameras)},
-               "extrinsic": {c: batch["extrinsic"][0, i].numpy() for i, c in enumerate(cameras)}}
-        chunk = client.infer(obs)
+    def check(chunk):
         assert chunk.units == ["m", "m", "m", "normalised (+1 open, -1 closed)"] and chunk.actions.shape == (4, 4)
-        return chunk.actions
-    return call
+    return closed_loop.through(client, cameras, check)
 
 
 def free_port() -> int:
