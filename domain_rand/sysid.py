@@ -386,14 +386,40 @@ def fit(model: Model, windows: Sequence[int], candidates: Sequence[int], start: 
     for q in fit_gain_grid(model, p, windows, starts=starts):
         q = fit_latency(model, q, windows, _near(candidates, q.latency, STEPS_PER_CONTROL // 2))
         fits.append(polish(model, q, windows, float(max(candidates))))
-    return min(fits, key=lambda f: f[1])[0]
+    best, cost = min(fits, key=lambda f: f[1])
+    return along_level(model, best, cost, windows, float(max(candidates)))[0]
 
 
-LEVEL_FACTORS = tuple(np.geomspace(0.5, 2.0, 13))  # both gains of a group times these, their ratio held
+LEVEL_FACTORS = tuple(np.geomspace(0.5, 2.0, 25))  # both gains of a group times these (6 % apart), ratio held
 # Levels whose squared error is within this fraction of the fit's fit the log as well: on a
 # known-answer WidowX log whose level the fit missed by 40 %, the truth's error was 0.1 % above the
 # fit's, and levels from x0.57 to x1.0 of the truth all within 1 % (docs/sysid.md).
 LEVEL_TOLERANCE = 0.01
+
+
+def level_profile(model: Model, p: Params, windows: Sequence[int],
+                  factors: Sequence[float] = LEVEL_FACTORS) -> np.ndarray:
+    """[factor, gain group] squared error of the group's joints with every group's stiffness and
+    damping times the factor (their ratio and the latencies held; a joint's error depends on its
+    own group's gains, so one replay per factor serves every group)."""
+    g = model.groups
+    ng = int(g.max()) + 1
+    costs = []
+    for f in factors:
+        per_joint = np.array([float(np.sum(x ** 2)) for x in
+                              model.residuals(Params(p.latency, p.ks * f, p.kd * f), windows)])
+        costs.append([per_joint[g == k].sum() for k in range(ng)])
+    return np.asarray(costs)
+
+
+def _crossing(f: np.ndarray, c: np.ndarray, limit: float) -> float:
+    """Where the error ``c`` (over factors ``f``, from the fit outwards; ``c[0]`` within ``limit``)
+    first passes ``limit``, interpolated in log factor; the last factor if it never does."""
+    for i in range(1, len(f)):
+        if c[i] > limit:
+            t = (limit - c[i - 1]) / (c[i] - c[i - 1])
+            return float(np.exp(np.log(f[i - 1]) + t * (np.log(f[i]) - np.log(f[i - 1]))))
+    return float(f[-1])
 
 
 def level_range(model: Model, p: Params, windows: Sequence[int], factors: Sequence[float] = LEVEL_FACTORS,
@@ -405,28 +431,31 @@ def level_range(model: Model, p: Params, windows: Sequence[int], factors: Sequen
     only where the force limit saturates, so on a log with few such moves the error is flat along
     it; the bootstrap, whose refits start at the fit, does not show that (docs/sysid.md)."""
     g = model.groups
-    ng = int(g.max()) + 1
-    costs = []
-    for f in factors:
-        r = model.residuals(Params(p.latency, p.ks * f, p.kd * f), windows)
-        per_joint = np.array([float(np.sum(x ** 2)) for x in r])
-        costs.append([per_joint[g == k].sum() for k in range(ng)])
-    costs = np.asarray(costs)
-    base = np.array([float(np.sum(x ** 2)) for x in model.residuals(p, windows)])
+    costs = level_profile(model, p, windows, factors)
     fs = np.asarray(factors, dtype=np.float64)
-    lo, hi = np.ones(ng), np.ones(ng)
-    for k in range(ng):
-        ok = costs[:, k] <= (1 + tol) * base[g == k].sum()
-        below, above = np.nonzero(fs < 1)[0][::-1], np.nonzero(fs > 1)[0]
-        for i in below:  # the contiguous run of allowed levels on each side of the fit
-            if not ok[i]:
-                break
-            lo[k] = fs[i]
-        for i in above:
-            if not ok[i]:
-                break
-            hi[k] = fs[i]
+    below, above = fs < 1, fs > 1
+    per_joint = np.array([float(np.sum(x ** 2)) for x in model.residuals(p, windows)])
+    lo, hi = np.ones(costs.shape[1]), np.ones(costs.shape[1])
+    for k in range(costs.shape[1]):
+        base = float(per_joint[g == k].sum())
+        limit = (1 + tol) * base
+        lo[k] = _crossing(np.r_[1.0, fs[below][::-1]], np.r_[base, costs[below, k][::-1]], limit)
+        hi[k] = _crossing(np.r_[1.0, fs[above]], np.r_[base, costs[above, k]], limit)
     return lo[g], hi[g]
+
+
+def along_level(model: Model, p: Params, cost: float, windows: Sequence[int], max_latency: float) -> tuple[Params, float]:
+    """The fit, or a better one polished from the level along the ratio where the error is least,
+    when that level's error is below the fit's. Why: the error surface's valley runs along the
+    damping/stiffness ratio, and ``least_squares`` may stop in a dip of it far from its floor
+    (a Panda log's first fit ended 41 % high with 3.7 mrad RMS against 1 mrad of noise)."""
+    costs = level_profile(model, p, windows).sum(axis=1)
+    i = int(np.argmin(costs))
+    if costs[i] >= 2 * cost * (1 - 1e-3):  # polish's cost is half the squared error
+        return p, cost
+    f = LEVEL_FACTORS[i]
+    q, c = polish(model, Params(p.latency.copy(), p.ks * f, p.kd * f), windows, max_latency)
+    return (q, c) if c < cost else (p, cost)
 
 
 # ------------------------------------------------------------------------------ the whole run
