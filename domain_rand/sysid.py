@@ -300,7 +300,7 @@ def fit_latency(model: Model, p: Params, windows: Sequence[int], candidates: Seq
 
 
 def polish(model: Model, p: Params, windows: Sequence[int], max_latency: float,
-           max_nfev: int = 40) -> tuple[Params, float]:
+           max_nfev: int = 40, hold_level: bool = False) -> tuple[Params, float]:
     """Latencies and gain scales together by ``least_squares`` from ``p`` (the grids' answer): one
     latency per joint, one (stiffness, damping) pair per gain group (``model.groups``: the arm's
     joints share one, as the env's ``transfer.stiffness_scale`` scales them all; the gripper has
@@ -309,7 +309,9 @@ def polish(model: Model, p: Params, windows: Sequence[int], max_latency: float,
     gain (smaller steps read the contacts' and force limits' small-scale roughness as the slope
     and stall: measured on the Panda), 2 % of a latency. The Jacobian's sparsity says a joint's error depends on
     its own latency and its group's gains (coupling through the arm's inertia is second order),
-    so one Jacobian costs 3 replays whatever the joint count."""
+    so one Jacobian costs 3 replays whatever the joint count. ``hold_level``: each group's gain
+    level (the geometric mean of its stiffness and damping scales) stays at ``p``'s, only the
+    latencies and the damping/stiffness ratio move (``level_profile``)."""
     from scipy.optimize import least_squares
     from scipy.sparse import lil_matrix
 
@@ -317,23 +319,34 @@ def polish(model: Model, p: Params, windows: Sequence[int], max_latency: float,
     ng = int(g.max()) + 1
     sizes = [r.size for r in model.residuals(p, windows)]
 
+    first = [int(np.nonzero(g == k)[0][0]) for k in range(ng)]
+    level2 = p.ks[first] * p.kd[first]  # each group's level, squared
+    n_gain = ng if hold_level else 2 * ng
+
     def unpack(x: np.ndarray) -> Params:
-        return Params(x[:nj], x[nj:nj + ng][g], x[nj + ng:][g])
+        ks = x[nj:nj + ng]
+        kd = level2 / ks if hold_level else x[nj + ng:]
+        return Params(x[:nj], ks[g], kd[g])
 
     def fun(x: np.ndarray) -> np.ndarray:
         return np.concatenate(model.residuals(unpack(x), windows))
 
-    sparsity = lil_matrix((sum(sizes), nj + 2 * ng), dtype=int)
+    sparsity = lil_matrix((sum(sizes), nj + n_gain), dtype=int)
     row = 0
     for j, s in enumerate(sizes):
-        sparsity[row:row + s, [j, nj + g[j], nj + ng + g[j]]] = 1
+        sparsity[row:row + s, [j, nj + g[j]] + ([] if hold_level else [nj + ng + g[j]])] = 1
         row += s
-    lo = np.r_[np.zeros(nj), np.full(2 * ng, GAIN_BOUNDS[0])]
-    hi = np.r_[np.full(nj, max_latency), np.full(2 * ng, GAIN_BOUNDS[1])]
-    first = [int(np.nonzero(g == k)[0][0]) for k in range(ng)]
+    if hold_level:  # the damping that follows from the stiffness stays within the bounds too
+        k_lo = np.maximum(GAIN_BOUNDS[0], level2 / GAIN_BOUNDS[1])
+        k_hi = np.minimum(GAIN_BOUNDS[1], level2 / GAIN_BOUNDS[0])
+    else:
+        k_lo, k_hi = np.full(2 * ng, GAIN_BOUNDS[0]), np.full(2 * ng, GAIN_BOUNDS[1])
+    lo = np.r_[np.zeros(nj), k_lo]
+    hi = np.r_[np.full(nj, max_latency), k_hi]
     # a latency of exactly 0 would get a zero relative step: start at least a quarter step late
-    x0 = np.clip(np.r_[np.maximum(p.latency, 0.25), p.ks[first], p.kd[first]], lo + 1e-3, hi - 1e-3)
-    step = np.r_[np.full(nj, 0.02), np.full(2 * ng, 0.05)]
+    gains = p.ks[first] if hold_level else np.r_[p.ks[first], p.kd[first]]
+    x0 = np.clip(np.r_[np.maximum(p.latency, 0.25), gains], lo + 1e-3, hi - 1e-3)
+    step = np.r_[np.full(nj, 0.02), np.full(n_gain, 0.05)]
     sol = least_squares(fun, x0, jac="2-point", jac_sparsity=sparsity, bounds=(lo, hi), diff_step=step,
                         max_nfev=max_nfev, xtol=1e-6, ftol=1e-8)
     return unpack(sol.x), float(sol.cost)
@@ -386,30 +399,35 @@ def fit(model: Model, windows: Sequence[int], candidates: Sequence[int], start: 
     for q in fit_gain_grid(model, p, windows, starts=starts):
         q = fit_latency(model, q, windows, _near(candidates, q.latency, STEPS_PER_CONTROL // 2))
         fits.append(polish(model, q, windows, float(max(candidates))))
-    best, cost = min(fits, key=lambda f: f[1])
-    return along_level(model, best, cost, windows, float(max(candidates)))[0]
+    return min(fits, key=lambda f: f[1])[0]
 
 
-LEVEL_FACTORS = tuple(np.geomspace(0.5, 2.0, 25))  # both gains of a group times these (6 % apart), ratio held
-# Levels whose squared error is within this fraction of the fit's fit the log as well: on a
-# known-answer WidowX log whose level the fit missed by 40 %, the truth's error was 0.1 % above the
-# fit's, and levels from x0.57 to x1.0 of the truth all within 1 % (docs/sysid.md).
+# The gain levels (x the fit's) the error is profiled at: the level a log pins down least.
+PROFILE_LEVELS = (0.5, 0.6, 0.7, 0.8, 0.9, 1.12, 1.25, 1.4, 1.6, 2.0)
+# Levels whose least squared error is within this fraction of the fit's fit the log as well. Why
+# not a chi-square bound: one window's residuals are strongly correlated (the state follows from
+# the commands), so counting samples as independent would overstate what a log says.
 LEVEL_TOLERANCE = 0.01
 
 
-def level_profile(model: Model, p: Params, windows: Sequence[int],
-                  factors: Sequence[float] = LEVEL_FACTORS) -> np.ndarray:
-    """[factor, gain group] squared error of the group's joints with every group's stiffness and
-    damping times the factor (their ratio and the latencies held; a joint's error depends on its
-    own group's gains, so one replay per factor serves every group)."""
+def level_profile(model: Model, p: Params, windows: Sequence[int], max_latency: float,
+                  factors: Sequence[float] = PROFILE_LEVELS) -> list[tuple[float, Params, np.ndarray]]:
+    """The error's profile along the gains' level: for each factor, every group's stiffness and
+    damping times it and then the latencies and the damping/stiffness ratio fitted again at that
+    level (``polish(hold_level=True)``); (factor, that fit, the squared error of each group's
+    joints). Why: a log pins down the ratio (the drive's time constant), but the level shows only
+    where the force limit saturates, so on a log with few such moves the error is nearly flat
+    along it, the fit can stop anywhere on that floor or in a dip beside it (a wrong latency made up
+    for by wrong gains), and the bootstrap, whose refits start at the fit, shows neither."""
     g = model.groups
     ng = int(g.max()) + 1
-    costs = []
+    out = []
     for f in factors:
-        per_joint = np.array([float(np.sum(x ** 2)) for x in
-                              model.residuals(Params(p.latency, p.ks * f, p.kd * f), windows)])
-        costs.append([per_joint[g == k].sum() for k in range(ng)])
-    return np.asarray(costs)
+        q, _ = polish(model, Params(p.latency.copy(), p.ks * f, p.kd * f), windows, max_latency,
+                      max_nfev=20, hold_level=True)
+        per_joint = np.array([float(np.sum(x ** 2)) for x in model.residuals(q, windows)])
+        out.append((float(f), q, np.array([per_joint[g == k].sum() for k in range(ng)])))
+    return out
 
 
 def _crossing(f: np.ndarray, c: np.ndarray, limit: float) -> float:
@@ -422,19 +440,16 @@ def _crossing(f: np.ndarray, c: np.ndarray, limit: float) -> float:
     return float(f[-1])
 
 
-def level_range(model: Model, p: Params, windows: Sequence[int], factors: Sequence[float] = LEVEL_FACTORS,
-                tol: float = LEVEL_TOLERANCE) -> tuple[np.ndarray, np.ndarray]:
-    """Per joint, the (low, high) factor on its group's stiffness and damping together (their ratio
-    held, latency held) over which the squared error of the group's joints stays within ``tol`` of
-    the fit's: the gains' level the log allows (at ``factors``' ends, the range may be wider). Why:
-    a log pins down the damping/stiffness ratio (the drive's time constant), but the level shows
-    only where the force limit saturates, so on a log with few such moves the error is flat along
-    it; the bootstrap, whose refits start at the fit, does not show that (docs/sysid.md)."""
+def level_range(model: Model, p: Params, profile: list[tuple[float, Params, np.ndarray]],
+                windows: Sequence[int], tol: float = LEVEL_TOLERANCE) -> tuple[np.ndarray, np.ndarray]:
+    """Per joint, the (low, high) factor on its group's gain level (x ``p``'s) over which the
+    profile's error stays within ``tol`` of ``p``'s: the level the log allows (at the profiled
+    factors' ends, the range may go on)."""
     g = model.groups
-    costs = level_profile(model, p, windows, factors)
-    fs = np.asarray(factors, dtype=np.float64)
-    below, above = fs < 1, fs > 1
     per_joint = np.array([float(np.sum(x ** 2)) for x in model.residuals(p, windows)])
+    fs = np.array([f for f, _, _ in profile])
+    costs = np.array([c for _, _, c in profile])
+    below, above = fs < 1, fs > 1
     lo, hi = np.ones(costs.shape[1]), np.ones(costs.shape[1])
     for k in range(costs.shape[1]):
         base = float(per_joint[g == k].sum())
@@ -444,18 +459,18 @@ def level_range(model: Model, p: Params, windows: Sequence[int], factors: Sequen
     return lo[g], hi[g]
 
 
-def along_level(model: Model, p: Params, cost: float, windows: Sequence[int], max_latency: float) -> tuple[Params, float]:
-    """The fit, or a better one polished from the level along the ratio where the error is least,
-    when that level's error is below the fit's. Why: the error surface's valley runs along the
-    damping/stiffness ratio, and ``least_squares`` may stop in a dip of it far from its floor
-    (a Panda log's first fit ended 41 % high with 3.7 mrad RMS against 1 mrad of noise)."""
-    costs = level_profile(model, p, windows).sum(axis=1)
-    i = int(np.argmin(costs))
-    if costs[i] >= 2 * cost * (1 - 1e-3):  # polish's cost is half the squared error
-        return p, cost
-    f = LEVEL_FACTORS[i]
-    q, c = polish(model, Params(p.latency.copy(), p.ks * f, p.kd * f), windows, max_latency)
-    return (q, c) if c < cost else (p, cost)
+def refine_along_level(model: Model, p: Params, windows: Sequence[int],
+                       max_latency: float) -> tuple[Params, list[tuple[float, Params, np.ndarray]]]:
+    """The fit and its level profile; when a profiled level fits better than the fit, the free
+    polish from there and the profile around that."""
+    profile = level_profile(model, p, windows, max_latency)
+    cost = float(sum(np.sum(x ** 2) for x in model.residuals(p, windows)))
+    f, q, c = min(profile, key=lambda r: r[2].sum())
+    if c.sum() < cost * (1 - 1e-3):
+        q, _ = polish(model, q, windows, max_latency)
+        if float(sum(np.sum(x ** 2) for x in model.residuals(q, windows))) < cost:
+            return q, level_profile(model, q, windows, max_latency)
+    return p, profile
 
 
 # ------------------------------------------------------------------------------ the whole run
@@ -509,7 +524,7 @@ class SysIdResult:
             return "-"
         lo, hi = self.level_low[i], self.level_high[i]
         # at the searched factors' ends the range may go on
-        return f"x{'≤' if lo <= LEVEL_FACTORS[0] else ''}{lo:.2f} .. x{'≥' if hi >= LEVEL_FACTORS[-1] else ''}{hi:.2f}"
+        return f"x{'≤' if lo <= PROFILE_LEVELS[0] else ''}{lo:.2f} .. x{'≥' if hi >= PROFILE_LEVELS[-1] else ''}{hi:.2f}"
 
     def table(self) -> str:
         head = ("| joint | latency s | steps (20 Hz) | stiffness x | damping x | gain level fitting as well | "
@@ -553,9 +568,9 @@ def identify(paths: Sequence[str | os.PathLike], robot: str, jmap: JointMap | No
         candidates = list(range(int(round(max_latency_s * SIM_FREQ)) + 1))
         nominal = Params(np.zeros(nj), np.ones(nj), np.ones(nj))
         before = rms(model.residuals(nominal, all_w))
-        best = fit(model, all_w, candidates)
+        best, profile = refine_along_level(model, fit(model, all_w, candidates), all_w, float(max(candidates)))
         after = rms(model.residuals(best, all_w))
-        level_low, level_high = level_range(model, best, all_w)
+        level_low, level_high = level_range(model, best, profile, all_w)
         rng = np.random.default_rng(seed)
         reps = [fit(model, list(rng.integers(0, len(windows), len(windows))), candidates, start=best)
                 for _ in range(bootstrap)]
