@@ -6,7 +6,10 @@ seeds (the eager policy the artifact was exported from).
     python bench/serve_closed_loop.py RUN [-n 20] [--level L2] [--stage best]
 
 Prints per seed whether the served and the in-process episodes are the same (success, return,
-steps, every action within 1e-5), and the success rates of the three; then one line per figure.
+steps, every action within 1e-5), their largest action difference, and the largest difference
+between the served answer and the in-process one to the same observation (each call of the served
+episode: a closed loop of 100 steps grows a float-rounding difference into a different contact);
+then the success rates of the three and their agreement seed by seed.
 The artifact is exported into a temporary folder (TorchScript only) unless ``--policy`` names one.
 """
 from __future__ import annotations
@@ -18,6 +21,7 @@ import subprocess
 import sys
 import tempfile
 from pathlib import Path
+from typing import Callable
 
 import numpy as np
 
@@ -35,6 +39,16 @@ def start_server(policy: Path, port: int) -> subprocess.Popen:
         if line.startswith("serving "):
             return proc
     raise RuntimeError(f"s2r serve exited with {proc.wait()} before serving")
+
+
+def checked(served: Callable, local: Callable, diffs: list[float]) -> Callable:
+    """The served call, with the in-process artifact's answer to the same observation compared
+    (what separates the server's numerics from a closed loop's growth of tiny differences)."""
+    def call(batch: dict, text: str) -> np.ndarray:
+        a = served(batch, text)
+        diffs.append(float(np.abs(np.asarray(a) - np.asarray(local(batch, text))).max()))
+        return a
+    return call
 
 
 def main() -> None:
@@ -73,15 +87,18 @@ def main() -> None:
         seeds = eval_seeds(a.n, cfg.eval.seed_offset)
         evaluated = run.eval_results(trained, task, a.level)
         eager = {r["seed"]: r for r in json.loads(evaluated.read_text())["results"]} if evaluated.is_file() else {}
-        same, rows = 0, []
+        same, rows, call_diff = 0, [], 0.0
         print(f"{task}/{cfg.env.robot}/{cfg.env.cameras} {a.level}, {trained} policy ({path.name}, "
               f"{n_exec} actions per call), seeds {seeds[0]}..{seeds[-1]}")
-        print("| seed | in-process success_at_end | served | `s2r eval` (eager) | same episode | max action diff |")
-        print("|---|---|---|---|---|---|")
+        print("| seed | in-process success_at_end | served | `s2r eval` (eager) | same episode | max action diff, "
+              "the two episodes | max action diff, same observation |")
+        print("|---|---|---|---|---|---|---|")
         try:
             with PolicyClient(port=port, timeout=30) as client:
                 for seed in seeds:
-                    local, remote = ArtifactPolicy(in_process(artifact), cams), ArtifactPolicy(through(client, cams), cams)
+                    diffs: list[float] = []
+                    local = ArtifactPolicy(in_process(artifact), cams)
+                    remote = ArtifactPolicy(checked(through(client, cams), in_process(artifact), diffs), cams)
                     x = run_episode(env, local, seed, n_exec, lang_fn=local.lang)
                     y = run_episode(env, remote, seed, n_exec, lang_fn=remote.lang)
                     n = min(len(local.chunks), len(remote.chunks))
@@ -89,10 +106,11 @@ def main() -> None:
                     ok = (len(local.chunks) == len(remote.chunks) and diff <= 1e-5 and x["steps"] == y["steps"]
                           and x["success_at_end"] == y["success_at_end"] and abs(x["return"] - y["return"]) <= 1e-4)
                     same += ok
+                    call_diff = max(call_diff, max(diffs))
                     e = eager.get(seed, {}).get("success_at_end", "-")
                     rows.append((x["success_at_end"], y["success_at_end"], e))
-                    print(f"| {seed} | {x['success_at_end']} | {y['success_at_end']} | {e} | {ok} | {diff:.1e} |",
-                          flush=True)
+                    print(f"| {seed} | {x['success_at_end']} | {y['success_at_end']} | {e} | {ok} | {diff:.1e} | "
+                          f"{max(diffs):.1e} |", flush=True)
         finally:
             server.terminate()
             server.wait(timeout=30)
@@ -102,7 +120,8 @@ def main() -> None:
         return float(np.mean(known)) if known else float("nan")
 
     agree = sum(r[1] == r[2] for r in rows if r[2] != "-")
-    print(f"same episodes served vs in-process: {same} of {len(rows)}")
+    print(f"same episodes served vs in-process: {same} of {len(rows)}; served vs in-process on the same "
+          f"observation (every call of the served episodes): max action diff {call_diff:.1e}")
     print(f"success_at_end: in-process {rate(0):.0%}, served {rate(1):.0%}, s2r eval (eager) {rate(2):.0%}; "
           f"served agrees with s2r eval on {agree} of {sum(r[2] != '-' for r in rows)} seeds")
 
