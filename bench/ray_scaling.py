@@ -149,7 +149,6 @@ def main() -> None:
         print(f"| {backend} | {workers} | {wall:.1f} | {a.n / wall:.3f} | {job_s:.1f} | {cpu_s / a.n:.2f} | "
               f"{cpu_s / wall:.2f} | {rss:.0f} |")
     by = {(b, w): wall for b, w, wall, _, _, _ in rows}
-    by = {(b, w): wall for b, w, wall, _, _ in rows}
     for w in (1, 2):
         print(f"Ray overhead, {w} worker(s): {(by['ray', w] - by['local', w]) / a.n:+.2f} s per episode "
               f"({by['ray', w] / by['local', w] - 1:+.1%} wall)")
