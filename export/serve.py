@@ -123,9 +123,16 @@ class PolicyServer:
 
     # ------------------------------------------------------------------ life cycle
     def serve_forever(self) -> None:
-        """Serve until ``shutdown`` (from another thread) or Ctrl-C (then shut down cleanly)."""
+        """Serve until ``shutdown`` (from another thread) or Ctrl-C (then shut down cleanly).
+
+        The accept loop runs on its own thread while this one waits in short timed joins: the
+        kernel hands a process's SIGINT to any of its threads, and Python runs the handler only
+        when the main thread wakes, so a main thread blocked in the accept loop's select() could
+        sleep through Ctrl-C until the next client connected."""
+        self.start()
         try:
-            self._server.serve_forever()
+            while self._thread.is_alive():
+                self._thread.join(timeout=0.2)
         except KeyboardInterrupt:
             pass
         finally:
