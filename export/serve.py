@@ -125,10 +125,9 @@ class PolicyServer:
     def serve_forever(self) -> None:
         """Serve until ``shutdown`` (from another thread) or Ctrl-C (then shut down cleanly).
 
-        The accept loop runs on its own thread while this one waits in short timed joins: the
-        kernel hands a process's SIGINT to any of its threads, and Python runs the handler only
-        when the main thread wakes, so a main thread blocked in the accept loop's select() could
-        sleep through Ctrl-C until the next client connected."""
+        The accept loop runs on its own thread while this one waits in short timed joins: Python
+        runs a signal's handler only when the main thread wakes, and POSIX may hand the signal to
+        any thread, so a main thread blocked in the accept loop's select() could sleep through it."""
         self.start()
         try:
             while self._thread.is_alive():

@@ -219,8 +219,10 @@ def test_cli_refuses_bad_inputs(served, tmp_path, capsys):
 
 
 def test_cli_serves_until_ctrl_c(served):
+    """Also when its parent ignores SIGINT (inherited across exec, as from a pytest worker)."""
     proc = subprocess.Popen([sys.executable, "-m", "s2r", "serve", str(served.path), "--port", "0", "--threads", "1"],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_IGN))
     try:
         line = proc.stdout.readline()
         assert line.startswith("serving ") and "Ctrl-C stops" in line, line + proc.stderr.read()

@@ -37,7 +37,10 @@ def run(args: argparse.Namespace) -> int:
 
     server = PolicyServer(args.policy, args.host, args.port, delay_ms=args.delay_ms, threads=args.threads,
                           log=lambda line: print(line, flush=True))
-    # SIGTERM (a service manager, `kill`) stops the server the way Ctrl-C does
+    # Ctrl-C stops the server even when started by a parent that ignores SIGINT (the ignore is
+    # inherited across exec, and Python then installs no handler); SIGTERM (a service manager,
+    # `kill`) stops it the same way
+    signal.signal(signal.SIGINT, _interrupt)
     signal.signal(signal.SIGTERM, _interrupt)
     print(f"serving {server.policy.path} ({server.policy.runtime}; robot {server.spec.robot or '?'}, "
           f"{server.spec.describe()}) on {server.url}; Ctrl-C stops", flush=True)
