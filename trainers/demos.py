@@ -19,6 +19,7 @@ from typing import Any
 import numpy as np
 
 from s2r.dataset import DemoDataset, EpisodeInfo
+from s2r.trainers.processes import worker_context
 
 
 @dataclass
@@ -177,7 +178,7 @@ class ProcessPlayers:
     it keeps under ``root`` itself. ``RayEpisodePlayers`` is the same interface on Ray actors."""
 
     def __init__(self, cfg: DemoConfig, root: Path, n: int) -> None:
-        ctx = mp.get_context("forkserver")
+        ctx = worker_context()
         self.jobs, self.results = ctx.Queue(), ctx.Queue()
         self.procs = [ctx.Process(target=_worker, args=(cfg, str(root), self.jobs, self.results, w), daemon=True)
                       for w in range(max(1, n))]
@@ -413,7 +414,7 @@ def expert_success_table(tasks=None, robots=None, levels=("L0", "L3"), n: int = 
     tasks = tasks or TASKS.names()
     robots = robots or ROBOTS.names()
     cells = [(t, r, lv, list(range(first_seed, first_seed + n))) for t in tasks for r in robots for lv in levels]
-    ctx = mp.get_context("forkserver")
+    ctx = worker_context()
     res = {}
     with ctx.Pool(workers) as pool:
         for t, r, lv, ok, tot in tqdm(pool.imap_unordered(_stats_worker, cells), total=len(cells),

@@ -1,12 +1,12 @@
 """Closed-loop evaluation in simulation: held-out seeds, receding-horizon chunk execution,
 success_once / success_at_end per task and randomisation level, a few rollout mp4s.
 
-Work is split into (task, level, seeds) jobs over worker processes (spawned, one torch thread
-each); a worker builds one env per (task, level) and keeps it for all its seeds."""
+Work is split into (task, level, seeds) jobs over worker processes (forked from the preloaded
+forkserver of ``trainers.processes``, one torch thread each); a worker builds one env per (task,
+level) and keeps it for all its seeds."""
 from __future__ import annotations
 
 import concurrent.futures as cf
-import multiprocessing as mp
 from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass
 from pathlib import Path
@@ -14,6 +14,8 @@ from typing import Any, Callable
 
 import numpy as np
 import torch
+
+from s2r.trainers.processes import worker_context
 
 
 @dataclass
@@ -206,7 +208,7 @@ _POOL: dict[int, cf.ProcessPoolExecutor] = {}
 
 
 def worker_pool(workers: int) -> cf.ProcessPoolExecutor:
-    """The driver's pool of ``workers`` spawned evaluation processes, kept between evaluations.
+    """The driver's pool of ``workers`` evaluation processes (``trainers.processes``), kept between evaluations.
     Why: a worker's start-up (importing torch and ManiSkill, ~4.5 CPU-s) is most of a small
     evaluation's cost, and a training run evaluates many times (imitation, every selection
     candidate at every validation level, PPO), so the workers are started once per run."""
@@ -215,7 +217,7 @@ def worker_pool(workers: int) -> cf.ProcessPoolExecutor:
         for old in _POOL.values():
             old.shutdown(wait=False, cancel_futures=True)
         _POOL.clear()
-        pool = _POOL[workers] = cf.ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn"))
+        pool = _POOL[workers] = cf.ProcessPoolExecutor(max_workers=workers, mp_context=worker_context())
     return pool
 
 

@@ -29,7 +29,6 @@ from __future__ import annotations
 import contextlib
 import copy
 import functools
-import multiprocessing as mp
 import time
 import warnings
 from pathlib import Path
@@ -43,6 +42,7 @@ from torch import Tensor
 
 from s2r.io import load_torch, save_torch_atomic
 from s2r.trainers.batching import executed_actions, obs_to_batch
+from s2r.trainers.processes import use_worker_context_globally
 
 
 class LangLookup:
@@ -406,11 +406,9 @@ def train_ppo(policy: nn.Module, cfg, env_cfg: dict[str, Any], tasks: list[str],
         from torchrl.weight_update import SharedMemWeightSyncScheme
 
         # atomic: workers act with a private copy that changes only at update_policy_weights_()
-        # TorchRL forks when the global start method is 'fork' (it becomes that once anything used
-        # multiprocessing's default context); forking a process that already runs SAPIEN/OpenMP
-        # threads deadlocks the workers, so the collector always spawns.
-        if mp.get_start_method(allow_none=True) != "spawn":
-            mp.set_start_method("spawn", force=True)
+        # TorchRL starts its workers with the global start method; forking this process (it runs
+        # SAPIEN/OpenMP threads) deadlocks them, so they come from the preloaded forkserver.
+        use_worker_context_globally()
         collector = MultiSyncCollector(env_fns, policy=actor, frames_per_batch=max(1, cfg.frames_per_batch // k),
                                        total_frames=-(-remaining // k), num_sub_threads=1, num_threads=cfg.threads,
                                        cat_results="stack",
