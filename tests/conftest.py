@@ -4,14 +4,14 @@ Worker processes (collectors, demo recorders) that a failed or timed-out test le
 not keep the pytest process from exiting. The suite runs on two pytest workers, a file at a time
 (`scripts/test.sh`: `--dist loadfile --no-loadscope-reorder`); the files that take longest are
 collected first so that neither worker is left with a long file at the end while the other idles
-(from `--durations`: the Ray cluster's file, the every-cell training runs, kill-and-resume,
-PPO, export, the policy modules)."""
+(from `--durations`: the Ray cluster's file, kill-and-resume, the every-cell training runs,
+export, sysid)."""
 import multiprocessing as mp
 from pathlib import Path
 
-LONGEST_FIRST = ("test_ray.py", "test_cells.py", "test_train_resume.py", "test_ppo_env.py", "test_export.py",
-                 "test_policy_modules.py", "test_demos.py", "test_bad_inputs.py", "test_envs.py",
-                 "test_sysid.py", "test_eval_log.py")
+LONGEST_FIRST = ("test_ray.py", "test_train_resume.py", "test_cells.py", "test_export.py", "test_sysid.py",
+                 "test_ppo_env.py", "test_demos.py", "test_policy_modules.py", "test_serve.py", "test_envs.py",
+                 "test_bad_inputs.py", "test_eval_log.py")
 
 
 def pytest_collection_modifyitems(session, config, items):
