@@ -32,8 +32,9 @@ def free_port() -> int:
         return s.getsockname()[1]
 
 
-def start_server(policy: Path, port: int) -> subprocess.Popen:
-    proc = subprocess.Popen([sys.executable, "-m", "s2r.cli", "serve", str(policy), "--port", str(port)],
+def start_server(policy: Path, port: int, threads: int) -> subprocess.Popen:
+    proc = subprocess.Popen([sys.executable, "-m", "s2r.cli", "serve", str(policy), "--port", str(port),
+                             "--threads", str(threads)],
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     for line in proc.stdout:  # its first line says it is listening
         if line.startswith("serving "):
@@ -58,6 +59,9 @@ def main() -> None:
     ap.add_argument("--level", default="L2", help="randomisation level (default L2; the run evaluated it)")
     ap.add_argument("--stage", default="best", choices=["best", "bc", "ppo"])
     ap.add_argument("--policy", type=Path, default=None, help="an exported policy.pt of this run (default: export)")
+    ap.add_argument("--server-threads", type=int, default=1,
+                    help="the server's torch threads (default 1, as the in-process artifact: another count sums "
+                    "in another order and rounds differently)")
     a = ap.parse_args()
 
     from s2r.envs.make import make_env
@@ -80,10 +84,13 @@ def main() -> None:
             path = Path(tmp) / "export" / "policy.pt"
         artifact = ExportedPolicy(path)
         cams, n_exec = artifact.cameras, int(artifact.sidecar["action"]["n_execute"])
-        env = make_env(task, cfg.env.robot, cfg.env.cameras, a.level, image_size=tuple(cfg.env.image_size),
-                       control_mode=cfg.env.control_mode)
+        # one env per side, each playing the seeds in the same order: an episode's physics can
+        # depend on what its env played before (PhysX keeps contact state over a reset), so the
+        # two sides are compared on envs with the same history
+        envs = [make_env(task, cfg.env.robot, cfg.env.cameras, a.level, image_size=tuple(cfg.env.image_size),
+                         control_mode=cfg.env.control_mode) for _ in range(2)]
         port = free_port()
-        server = start_server(path, port)
+        server = start_server(path, port, a.server_threads)
         seeds = eval_seeds(a.n, cfg.eval.seed_offset)
         evaluated = run.eval_results(trained, task, a.level)
         eager = {r["seed"]: r for r in json.loads(evaluated.read_text())["results"]} if evaluated.is_file() else {}
@@ -99,8 +106,8 @@ def main() -> None:
                     diffs: list[float] = []
                     local = ArtifactPolicy(in_process(artifact), cams)
                     remote = ArtifactPolicy(checked(through(client, cams), in_process(artifact), diffs), cams)
-                    x = run_episode(env, local, seed, n_exec, lang_fn=local.lang)
-                    y = run_episode(env, remote, seed, n_exec, lang_fn=remote.lang)
+                    x = run_episode(envs[0], local, seed, n_exec, lang_fn=local.lang)
+                    y = run_episode(envs[1], remote, seed, n_exec, lang_fn=remote.lang)
                     n = min(len(local.chunks), len(remote.chunks))
                     diff = float(np.abs(np.stack(local.chunks[:n]) - np.stack(remote.chunks[:n])).max())
                     ok = (len(local.chunks) == len(remote.chunks) and diff <= 1e-5 and x["steps"] == y["steps"]
@@ -114,7 +121,8 @@ def main() -> None:
         finally:
             server.terminate()
             server.wait(timeout=30)
-            env.close()
+            for env in envs:
+                env.close()
     def rate(i: int) -> float:
         known = [r[i] for r in rows if r[i] != "-"]
         return float(np.mean(known)) if known else float("nan")
