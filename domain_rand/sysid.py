@@ -649,15 +649,29 @@ def excitation(rest: np.ndarray, lower: np.ndarray, upper: np.ndarray, seconds: 
     freq = rng.uniform(0.1, 0.8, (3, J))
     phase = rng.uniform(0, 2 * np.pi, (3, J))
     x = sum(np.sin(2 * np.pi * freq[i] * t[:, None] + phase[i]) for i in range(3)) * (amplitude / 3)
-    # steps of 0.08-0.2 rad: past F/k of every s2r drive, so the force limit saturates and the
-    # velocity it allows, (k e - F) / d, pins the gains' level and not only their ratio
-    size = rng.uniform(0.08, 0.2, (n, J)) * rng.choice([-1.0, 1.0], (n, J))
-    steps = np.cumsum((rng.random((n, J)) < 1.0 / rate) * size, axis=0)
-    steps -= steps.mean(axis=0)
+    steps = step_levels(n, J, rate, rng, amplitude)
     ramp = np.clip(t / 1.0, 0.0, 1.0)[:, None]  # from the rest pose, as an arm starts from where it stands
-    q = rest + ramp * (x + np.clip(steps, -amplitude, amplitude))
+    q = rest + ramp * (x + steps)
     margin = 0.05 * (upper - lower)
     return np.clip(q, lower + margin, upper - margin)
+
+
+def step_levels(n: int, J: int, rate: float, rng: np.random.Generator, amplitude: float) -> np.ndarray:
+    """[n, J] piecewise-constant offsets within ±``amplitude``: about one jump a second per joint,
+    each of 0.08-0.2 rad, past F/k of every s2r drive, so the force limit saturates and the
+    velocity it allows, (k e - F) / d, pins the gains' level and not only their ratio. A jump that
+    would leave the band goes the other way, so every jump keeps its size (a clipped random walk
+    sticks at the band's edge and its jumps there vanish, the more so the longer the log)."""
+    size = rng.uniform(0.08, 0.2, (n, J)) * rng.choice([-1.0, 1.0], (n, J))
+    jumps = rng.random((n, J)) < 1.0 / rate
+    level = np.zeros(J)
+    out = np.empty((n, J))
+    for k in range(n):
+        s = np.where(jumps[k], size[k], 0.0)
+        s = np.where(np.abs(level + s) > amplitude, -s, s)
+        level = level + s
+        out[k] = level
+    return out
 
 
 def record_known_log(path: str | os.PathLike, robot: str, truth: Truth = Truth(), seconds: float = 12.0,
