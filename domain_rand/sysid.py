@@ -54,7 +54,9 @@ def robot_joints(robot: str) -> tuple[list[str], list[str]]:
 class Replayer:
     """The robot alone in the sandbox scene, stepped one physics step at a time with drive targets
     set straight on its joints (what ``pd_joint_pos`` does each control step, without the env's
-    observation and reward work: a 20 s window replays in about 0.15 s)."""
+    observation and reward work: a 20 s window replays in about 0.15 s). Without the table: the
+    fit models the drives in free space, and a replay that starts each window from a logged state
+    cannot reproduce a contact's history (the known-answer logs are recorded in free space too)."""
 
     def __init__(self, robot: str) -> None:
         import gymnasium as gym
@@ -64,8 +66,8 @@ class Replayer:
 
         self.robot = robot
         self.env = gym.make(sandbox.ENV_ID, robot_uids=get_robot(robot).agent_uid, control_mode="pd_joint_pos",
-                            with_cube=False, obs_mode="none", render_mode=None, sim_backend="physx_cpu",
-                            sim_config=dict(sim_freq=SIM_FREQ))
+                            with_cube=False, with_table=False, obs_mode="none", render_mode=None,
+                            sim_backend="physx_cpu", sim_config=dict(sim_freq=SIM_FREQ))
         self.env.reset(seed=0)
         agent = self.env.unwrapped.agent
         self.art = agent.robot._objs[0]
@@ -692,7 +694,7 @@ def record_known_log(path: str | os.PathLike, robot: str, truth: Truth = Truth()
     # one env step per physics step, so states can be read at 100 Hz; the command is held (and
     # delayed) in whole 20 Hz control steps as in the tasks
     env = gym.make(sandbox.ENV_ID, robot_uids=get_robot(robot).agent_uid, control_mode="pd_joint_pos",
-                   with_cube=False, obs_mode="none", render_mode=None, sim_backend="physx_cpu",
+                   with_cube=False, with_table=False, obs_mode="none", render_mode=None, sim_backend="physx_cpu",
                    sim_config=dict(sim_freq=SIM_FREQ, control_freq=SIM_FREQ))
     try:
         env.reset(seed=seed)

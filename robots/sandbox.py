@@ -35,13 +35,14 @@ class RobotSandboxEnv(BaseEnv):
     SUPPORTED_ROBOTS = [s.agent_uid for _, s in ROBOTS.items()] + ["panda"]
     SUPPORTED_REWARD_MODES = ("none", "sparse")
 
-    def __init__(self, *args, robot_uids="s2r_panda", cube_xy=None, with_cube=True,
+    def __init__(self, *args, robot_uids="s2r_panda", cube_xy=None, with_cube=True, with_table=True,
                  camera_eye=(0.35, 0.45, 0.45), camera_target=(-0.2, 0.0, 0.15), **kwargs):
         self.robot_spec = spec_for_uid(robot_uids)
         if self.robot_spec is None:  # ManiSkill's stock Panda, for the render bench
             self.robot_spec = ROBOTS.get("panda")
         self.cube_xy = self.robot_spec.spawn_center_xy if cube_xy is None else tuple(cube_xy)
         self.with_cube = with_cube
+        self.with_table = with_table  # False: the arm in free space (system identification)
         self.camera_eye, self.camera_target = camera_eye, camera_target
         kwargs.setdefault("reward_mode", "none")
         super().__init__(*args, robot_uids=robot_uids, **kwargs)
@@ -64,9 +65,10 @@ class RobotSandboxEnv(BaseEnv):
         self.scene.add_directional_light([0.3, 0.3, -1.0], [0.8, 0.8, 0.8], shadow=False)
 
     def _load_scene(self, options: dict):
-        self.ground = actors.build_box(
-            self.scene, half_sizes=[1.0, 1.0, 0.01], color=[0.55, 0.45, 0.35, 1],
-            name="table_top", body_type="static", initial_pose=sapien.Pose(p=[0, 0, -0.01]))
+        if self.with_table:
+            self.ground = actors.build_box(
+                self.scene, half_sizes=[1.0, 1.0, 0.01], color=[0.55, 0.45, 0.35, 1],
+                name="table_top", body_type="static", initial_pose=sapien.Pose(p=[0, 0, -0.01]))
         if self.with_cube:
             h = self.robot_spec.cube_half_size
             self.cube = actors.build_cube(self.scene, half_size=h, color=[1, 0, 0, 1], name="cube",
