@@ -48,7 +48,7 @@ def test_unknown_task_expert_is_clear():
 def test_piper_push_stays_on_the_line_with_fingertips_off_the_table():
     """PIPER's fingertips sit 2 cm below its TCP: the push must keep them off the table and keep
     the TCP on the cube->target line (seeds the per-axis-clipped expert lost)."""
-    from s2r.envs.experts.push_cube import fingertip_drop
+    from s2r.envs.experts.base import fingertip_drop
 
     env = make_env("PushCube", "piper", "front", "L0", obs_mode="state_dict")
     try:

@@ -42,21 +42,26 @@ class DemoConfig:
 
 
 def scene_fingerprint(task: str, robot: str = "panda") -> str:
-    """Short hash of what draws the task's frames (its module, the shared base env, the camera
-    rigs and their placement, the randomisation tables, s2r's shader, the robot's URDF and
-    meshes): a camera moved, a marker resized, a range changed or a robot re-meshed means
-    recorded frames no longer match what the env renders, so such a dataset is refused, not reused."""
+    """Short hash of what draws the task's frames and labels its actions (its module, the shared
+    base env, the camera rigs and their placement, the randomisation tables, the task's scripted
+    expert, s2r's shader, the robot's URDF and meshes): a camera moved, a marker resized, a range
+    changed, an expert changed or a robot re-meshed means recorded episodes no longer match what
+    the env renders and the expert does, so such a dataset is refused, not reused."""
     import hashlib
     import inspect
 
     from s2r.domain_rand import levels
     from s2r.envs import TASKS, base, cameras
+    from s2r.envs.experts import EXPERTS
+    from s2r.envs.experts import base as expert_base
 
     from s2r.envs.shaders import FAST_DIR
     from s2r.robots import get_robot
 
     h = hashlib.sha1()
-    for mod in (inspect.getmodule(TASKS.get(task)), base, cameras, levels):
+    # the expert labels the actions: a changed expert records other demonstrations
+    for mod in (inspect.getmodule(TASKS.get(task)), base, cameras, levels, inspect.getmodule(EXPERTS.get(task)),
+                expert_base):
         h.update(inspect.getsource(mod).encode())
     for src in sorted(FAST_DIR.iterdir()):  # the shader that draws the frames
         h.update(src.read_bytes())

@@ -11,6 +11,26 @@ from s2r.schema import VectorLayout
 
 OPEN, CLOSED = 1.0, -1.0
 STALL_STEPS, STALL_DIST = 3, 0.001  # no more than 1 mm of TCP motion in 3 steps = stalled
+TIP_CLEARANCE = 0.004  # m kept between the fingertips and the table (grasping low, pushing)
+_TIP_DROP: dict[str, float] = {}  # robot -> how far its fingertips reach below the TCP pointing down
+
+
+def fingertip_drop(env) -> float:
+    """How far the fingers reach beyond the TCP along the tool axis (TCP +z points out of the
+    hand), from the finger links' collision geometry; pointing down, that is how far below the
+    TCP the fingertips are, whatever pose the arm is in."""
+    from mani_skill.utils.geometry.trimesh_utils import get_component_mesh
+
+    agent = env.unwrapped.agent
+    world_to_tcp = agent.tcp.pose.sp.inv().to_transformation_matrix()
+    reach = 0.0
+    for link in (agent.finger1_link, agent.finger2_link):
+        body = link._objs[0]
+        # in the body's frame, then by entity_pose (ManiSkill's to_world_frame reads the deprecated .pose)
+        body_to_tcp = world_to_tcp @ body.entity_pose.to_transformation_matrix()
+        mesh = get_component_mesh(body, to_world_frame=False)
+        reach = max(reach, float(mesh.apply_transform(body_to_tcp).vertices[:, 2].max()))
+    return reach
 
 
 @dataclass
@@ -51,6 +71,9 @@ class WaypointExpert(ABC):
         self.layout = base.observation_layouts()["privileged"]
         self.step_bound = np.minimum(np.asarray(env.action_space.high[:3], float), self.max_speed)
         self.half = float(self.spec.cube_half_size)
+        if self.spec.name not in _TIP_DROP:
+            _TIP_DROP[self.spec.name] = fingertip_drop(env)
+        self.tip_drop = _TIP_DROP[self.spec.name]
         self._phases = self.phases()
         self._i, self._n = 0, 0
         self._trail: list[np.ndarray] = []
@@ -103,7 +126,11 @@ class WaypointExpert(ABC):
         """Above the object, down around it, close."""
         h = self.hover()
         above = lambda s: s[obj] + np.array([0, 0, h])  # noqa: E731
-        at = lambda s: s[obj] + np.array([0, 0, -0.25 * self.half])  # noqa: E731
+        # a little below the object's centre, but with the fingertips above the table: PIPER's
+        # reach 2 cm past its TCP, so the lower target was out of reach and the phase ended only
+        # when the arm stalled, a cue from the past that imitation cannot see in one observation
+        floor = self.tip_drop + TIP_CLEARANCE
+        at = lambda s: s[obj] + np.array([0, 0, max(-0.25 * self.half, floor - s[obj][2])])  # noqa: E731
         return [
             Phase("approach", above, OPEN, tol=0.01, max_steps=40),
             Phase("descend", at, OPEN, tol=0.005, max_steps=25),

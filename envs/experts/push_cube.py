@@ -17,14 +17,12 @@ from __future__ import annotations
 import numpy as np
 
 from s2r.envs.experts import EXPERTS
-from s2r.envs.experts.base import CLOSED, Phase, WaypointExpert
+from s2r.envs.experts.base import CLOSED, TIP_CLEARANCE, Phase, WaypointExpert
 
 FINGER_CLEARANCE = 0.012  # m between the TCP and the cube face while pushing
-TIP_CLEARANCE = 0.004     # m between the closed fingertips and the table while pushing
 PUSH_SPEED = 0.01         # m per step along the push
 LOST_OFFSET = 0.6         # cube centre this many half sizes off the push line: re-approach
 ATTEMPTS = 4              # approaches per episode
-_TIP_DROP: dict[str, float] = {}  # robot -> TCP height above its lowest fingertip point
 
 
 def _unit_xy(v: np.ndarray) -> np.ndarray:
@@ -40,32 +38,8 @@ def _capped(v: np.ndarray, speed: float) -> np.ndarray:
     return v if n <= speed else v * (speed / n)
 
 
-def fingertip_drop(env) -> float:
-    """How far the fingers reach beyond the TCP along the tool axis (TCP +z points out of the
-    hand), from the finger links' collision geometry; pointing down, that is how far below the
-    TCP the fingertips are, whatever pose the arm is in."""
-    from mani_skill.utils.geometry.trimesh_utils import get_component_mesh
-
-    agent = env.unwrapped.agent
-    world_to_tcp = agent.tcp.pose.sp.inv().to_transformation_matrix()
-    reach = 0.0
-    for link in (agent.finger1_link, agent.finger2_link):
-        body = link._objs[0]
-        # in the body's frame, then by entity_pose (ManiSkill's to_world_frame reads the deprecated .pose)
-        body_to_tcp = world_to_tcp @ body.entity_pose.to_transformation_matrix()
-        mesh = get_component_mesh(body, to_world_frame=False)
-        reach = max(reach, float(mesh.apply_transform(body_to_tcp).vertices[:, 2].max()))
-    return reach
-
-
 @EXPERTS.register("PushCube")
 class PushCubeExpert(WaypointExpert):
-    def reset(self, env, obs: dict, info: dict) -> None:
-        if self.spec.name not in _TIP_DROP:
-            _TIP_DROP[self.spec.name] = fingertip_drop(env)
-        self.tip_drop = _TIP_DROP[self.spec.name]
-        super().reset(env, obs, info)
-
     def clear_height(self) -> float:
         return 2 * self.half + self.tip_drop + 0.01  # fingertips 1 cm over the cube's top
 
